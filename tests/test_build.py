@@ -1,0 +1,235 @@
+"""`vgpi build --source` on a small release in the official formats, and every kind of bad input."""
+
+from __future__ import annotations
+
+import base64
+import os
+import pickle
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vgpi.cli import main
+from vgpi.formats import hf
+
+
+def test_built_folder_loads_with_datasets_offline(built: Path, tmp_path: Path) -> None:
+    import datasets
+    from PIL import Image
+
+    ds = datasets.load_dataset(str(built), "test-h", split="test", cache_dir=str(tmp_path))
+    row = ds[0]
+    assert isinstance(row["image"], Image.Image) and row["image"].size == (372, 216)
+    assert row["instruction"].startswith("pick the")
+    assert len(row["box"]) == 4 and row["reference_box"] is None
+    scenes = datasets.load_dataset(str(built), "scenes", cache_dir=str(tmp_path))
+    assert set(scenes) == {"env1", "env2"}
+    test_e = datasets.load_dataset(str(built), "test-e", split="test", cache_dir=str(tmp_path))
+    assert sorted(set(test_e["action"])) == ["pick", "place"]
+
+
+def test_validate_and_info_pass(built: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", str(built)]) == 0
+    assert main(["info", str(built), "--json"]) == 0
+    out = capsys.readouterr().out
+    assert '"test-h"' in out and '"rows": 6' in out
+
+
+def test_manifest_lists_sources_shards_and_rows(built: Path, release: Path) -> None:
+    m = hf.read_manifest(built)
+    assert m["configs"]["test-h"] == {"test": 6}
+    assert m["configs"]["train-env1"] == {"train": 20}
+    assert "Test-H.tsv" in m["source"]["files"]
+    assert all(len(v["sha256"]) == 64 for v in m["files"].values())
+
+
+def test_two_builds_are_byte_identical(release: Path, built: Path, tmp_path: Path) -> None:
+    from vgpi.build import build_official
+
+    again = build_official(release, tmp_path / "again")
+    a, b = hf.read_manifest(built), hf.read_manifest(again)
+    assert a["files"] == b["files"] and a["fingerprint"] == b["fingerprint"]
+    assert (built / "README.md").read_bytes() == (again / "README.md").read_bytes()
+
+
+def test_validate_catches_a_changed_shard(
+    built: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(built, copy)
+    with open(copy / hf.shard_path("test-h", "test"), "ab") as f:
+        f.write(b"x")
+    assert main(["validate", str(copy)]) == 1
+    assert "sha256 differs" in capsys.readouterr().err
+
+
+def test_validate_catches_test_image_in_train(
+    release: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src = tmp_path / "src"
+    shutil.copytree(release, src)
+    shutil.copy(src / "Test-E" / "0000.png", src / "ENV2_train" / "0000.png")
+    assert main(["build", "--source", str(src), "--out", str(tmp_path / "out")]) != 0
+    assert "also in a train split" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def _tsv_edit(
+    line_index: int, edit: Callable[[list[str]], list[str] | str]
+) -> Callable[[Path], None]:
+    def apply(src: Path) -> None:
+        path = src / "Test-H.tsv"
+        lines = path.read_text().splitlines()
+        result = edit(lines[line_index].split("\t"))
+        lines[line_index] = result if isinstance(result, str) else "\t".join(result)
+        path.write_text("\n".join(lines) + "\n")
+
+    return apply
+
+
+def _set(col: int, value: str) -> Callable[[list[str]], list[str]]:
+    return lambda cols: [*cols[:col], value, *cols[col + 1 :]]
+
+
+def _truncate(cols: list[str]) -> str:
+    line = "\t".join(cols)
+    return line[: len(line) // 2]
+
+
+def _missing_test_e_image(src: Path) -> None:
+    (src / "Test-E" / "0001.png").unlink()
+
+
+def _not_a_pickle(src: Path) -> None:
+    (src / "Test-E.pth").write_bytes(b"PK-but-not-really: plain text")
+
+
+class _Evil:
+    def __reduce__(self):
+        return (os.system, (f"touch {os.environ['VGPI_TEST_MARKER']}",))
+
+
+def _code_pickle(src: Path) -> None:
+    (src / "Test-E.pth").write_bytes(pickle.dumps([_Evil()], protocol=2))
+
+
+BAD_INPUTS = {
+    "truncated line": (_tsv_edit(1, _truncate), "Test-H.tsv: record line 2"),
+    "wrong column count": (
+        _tsv_edit(2, lambda c: [*c, "extra"]),
+        "Test-H.tsv: record line 3: expected 5 tab-separated columns, got 6",
+    ),
+    "bad base64": (
+        _tsv_edit(0, _set(4, "@@not base64@@")),
+        "Test-H.tsv: record line 1: image column is not valid base64",
+    ),
+    "not an image": (
+        _tsv_edit(0, _set(4, base64.b64encode(b"hello world").decode())),
+        "Test-H.tsv: record line 1: image: not a decodable image",
+    ),
+    "box outside": (
+        _tsv_edit(3, _set(3, "300,10,400,20")),
+        "Test-H.tsv: record line 4: box [300,10,400,20] lies outside the 372 x 216 image",
+    ),
+    "inverted box": (
+        _tsv_edit(3, _set(3, "50,50,10,60")),
+        "Test-H.tsv: record line 4: box [50,50,10,60] is inverted",
+    ),
+    "nan box": (
+        _tsv_edit(3, _set(3, "nan,1,10,10")),
+        "Test-H.tsv: record line 4: box [nan,1,10,10] is not finite",
+    ),
+    "empty instruction": (
+        _tsv_edit(2, _set(2, " ")),
+        "Test-H.tsv: record line 3: instruction is empty",
+    ),
+    "duplicate uid": (
+        _tsv_edit(1, _set(0, "0")),
+        "Test-H.tsv: record line 2: duplicate unique id '0'",
+    ),
+    "missing Test-E image": (
+        _missing_test_e_image,
+        "Test-E.pth: record 2: image file",
+    ),  # + record 3
+    "pth not a pickle": (_not_a_pickle, "Test-E.pth: not a readable pickle"),
+    "pth runs code": (_code_pickle, "Test-E.pth: refused: the pickle asks to import"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_gets_one_clear_line_and_no_output(
+    case: str,
+    release: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    marker = tmp_path / "code-ran"
+    monkeypatch.setenv("VGPI_TEST_MARKER", str(marker))
+    src = tmp_path / "src"
+    shutil.copytree(release, src)
+    mutate, expected = BAD_INPUTS[case]
+    mutate(src)
+    out = tmp_path / "out" / "vgpi"
+    assert main(["build", "--source", str(src), "--out", str(out)]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    if case == "missing Test-E image":  # two records use the image: one line each, under a count
+        assert err[0].endswith("2 problems found:") and "record 3" in err[2]
+        err = err[1:2]
+    assert len(err) == 1, err
+    assert expected in err[0]
+    assert str(src) in err[0]
+    assert not out.exists() and not (out.parent.exists() and any(out.parent.iterdir()))
+    assert not marker.exists()
+    assert main(["validate", str(src)]) == 1
+
+
+def test_validate_reports_every_problem(
+    release: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src = tmp_path / "src"
+    shutil.copytree(release, src)
+    _tsv_edit(0, _set(2, ""))(src)
+    _tsv_edit(3, _set(3, "50,50,10,60"))(src)
+    _missing_test_e_image(src)
+    assert main(["validate", str(src)]) == 1
+    err = capsys.readouterr().err
+    assert (
+        "line 1: instruction is empty" in err
+        and "line 4: box" in err
+        and "Test-E.pth: record 2" in err
+    )
+
+
+def test_export_ofa_tsv_reads_back(built: Path, tmp_path: Path) -> None:
+    from vgpi.formats.official import read_refexp_tsv
+
+    out = tmp_path / "Test-H.tsv"
+    assert (
+        main(["export", str(built), "--config", "test-h", "--format", "ofa", "--out", str(out)])
+        == 0
+    )
+    table, scenes = read_refexp_tsv(out, "x")
+    original = hf.read_instructions(built, "test-h")
+    np.testing.assert_array_equal(table.box, original.box)
+    assert list(table.text) == list(original.text) and len(scenes) == 3
+    assert out.read_text().splitlines()[0].split("\t")[0] == "0"
+
+
+def test_export_coco(built: Path, tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "refs.json"
+    assert (
+        main(["export", str(built), "--config", "test-e", "--format", "coco", "--out", str(out)])
+        == 0
+    )
+    coco = json.loads(out.read_text())
+    assert len(coco["refs"]) == 4 and len(coco["images"]) == 2
+    ann = {a["id"]: a for a in coco["annotations"]}
+    for ref in coco["refs"]:
+        _, _, w, h = ann[ref["ann_id"]]["bbox"]
+        assert w > 0 and h > 0 and ref["sentences"][0]["raw"]

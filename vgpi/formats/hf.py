@@ -1,0 +1,389 @@
+"""The Hugging Face dataset folder: parquet shards per config and split, a dataset card, a manifest.
+
+Shards are written with pyarrow directly (deterministic bytes, fast) and carry the `datasets`
+features in their schema metadata, so `datasets.load_dataset(folder, config)` decodes images and
+boxes offline. The readers here go back to the shared data model without importing `datasets`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterable
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from vgpi.model import Detections, GroundTruthObjects, InstructionTable, Scene
+
+MANIFEST = "manifest.json"
+SCENES = "scenes"
+TEST_CONFIGS = ("test-h", "test-r", "test-e")
+TRAIN_CONFIGS = ("train-env1", "train-env2")
+VAL_CONFIG = "val"
+DEFAULT_CONFIG = "test-h"
+
+
+def split_name(config: str) -> str:
+    """The one split of an instruction config (split names may not contain hyphens)."""
+    if config in TEST_CONFIGS:
+        return "test"
+    if config == VAL_CONFIG:
+        return "validation"
+    return "train"
+
+
+def shard_path(config: str, split: str) -> str:
+    return f"{config}/{split}-00000-of-00001.parquet"
+
+
+@cache
+def features(kind: str):  # -> datasets.Features
+    """`datasets` features of a `scenes`, `train` or `test` table."""
+    from datasets import Features, Image, List, Value
+
+    box = List(Value("float32"), length=4)
+    instr = {
+        "uid": Value("string"),
+        "image_id": Value("string"),
+        "action": Value("string"),
+        "instruction": Value("string"),
+        "box": box,
+        "reference_box": box,
+        "preposition": Value("string"),
+        "generator": Value("string"),
+        "generator_version": Value("string"),
+        "template": Value("string"),
+    }
+    if kind == "train":
+        return Features(instr)
+    if kind == "test":
+        return Features(
+            {
+                "uid": instr["uid"],
+                "image_id": instr["image_id"],
+                "image": Image(),
+                "width": Value("int32"),
+                "height": Value("int32"),
+                **{k: v for k, v in instr.items() if k not in ("uid", "image_id")},
+            }
+        )
+    if kind == "scenes":
+        vec3 = List(Value("float32"), length=3)
+        return Features(
+            {
+                "image_id": Value("string"),
+                "environment": Value("string"),
+                "subset": Value("string"),
+                "width": Value("int32"),
+                "height": Value("int32"),
+                "image": Image(),
+                "image_sha256": Value("string"),
+                "detections": {
+                    "boxes": List(box),
+                    "labels": List(Value("string")),
+                    "scores": List(Value("float32")),
+                    "attributes": List(Value("string")),
+                    "attribute_scores": List(Value("float32")),
+                },
+                "attribute_detections": {
+                    "boxes": List(box),
+                    "labels": List(Value("string")),
+                    "scores": List(Value("float32")),
+                    "attributes": List(Value("string")),
+                    "attribute_scores": List(Value("float32")),
+                },
+                "depth_png": Value("binary"),
+                "intrinsics": List(Value("float64"), length=9),
+                "objects": {
+                    "instance_id": List(Value("int32")),
+                    "category": List(Value("string")),
+                    "attribute": List(Value("string")),
+                    "box": List(box),
+                    "center": List(vec3),
+                    "extent": List(vec3),
+                },
+            }
+        )
+    raise ValueError(f"unknown table kind {kind!r}")
+
+
+def _box_array(boxes: np.ndarray) -> pa.Array:
+    boxes = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
+    mask = np.isnan(boxes).any(1)
+    flat = pa.array(boxes.reshape(-1), pa.float32())
+    return pa.FixedSizeListArray.from_arrays(flat, 4, mask=pa.array(mask) if mask.any() else None)
+
+
+def instruction_arrow(table: InstructionTable, scenes: dict[str, Scene] | None = None) -> pa.Table:
+    """Arrow table of instructions; with `scenes`, each row also embeds its image (test configs)."""
+    cols: dict[str, pa.Array] = {
+        "uid": pa.array(table.uid.tolist(), pa.string()),
+        "image_id": pa.array(table.image_id.tolist(), pa.string()),
+    }
+    if scenes is not None:
+        rows = [scenes[i] for i in table.image_id]
+        cols["image"] = pa.array(
+            [{"bytes": s.read_image_bytes(), "path": f"{s.image_id}.png"} for s in rows],
+            pa.struct([("bytes", pa.binary()), ("path", pa.string())]),
+        )
+        cols["width"] = pa.array([s.width for s in rows], pa.int32())
+        cols["height"] = pa.array([s.height for s in rows], pa.int32())
+    cols.update(
+        {
+            "action": pa.array(table.action.tolist(), pa.string()),
+            "instruction": pa.array(table.text.tolist(), pa.string()),
+            "box": _box_array(table.box),
+            "reference_box": _box_array(table.reference_box),
+            "preposition": pa.array(table.preposition.tolist(), pa.string()),
+            "generator": pa.array(table.generator.tolist(), pa.string()),
+            "generator_version": pa.array(table.generator_version.tolist(), pa.string()),
+            "template": pa.array(table.template.tolist(), pa.string()),
+        }
+    )
+    schema = features("test" if scenes is not None else "train").arrow_schema
+    return pa.table(cols, schema=schema)
+
+
+def encode_depth_png(depth_m: np.ndarray) -> bytes:
+    """Metric depth as a 16-bit PNG in millimetres (0 = no depth)."""
+    import cv2
+
+    mm = np.clip(np.nan_to_num(depth_m, nan=0.0) * 1000.0, 0, 65535).round().astype(np.uint16)
+    ok, buf = cv2.imencode(".png", mm)
+    if not ok:
+        raise RuntimeError("could not encode depth as PNG")
+    return buf.tobytes()
+
+
+def decode_depth_png(data: bytes) -> np.ndarray:
+    """Metric depth (float32 metres, NaN where missing) from a 16-bit millimetre PNG."""
+    import cv2
+
+    mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    depth = mm.astype(np.float32) / 1000.0
+    depth[mm == 0] = np.nan
+    return depth
+
+
+def _detections_row(d: Detections) -> dict:
+    return {
+        "boxes": d.boxes.tolist(),
+        "labels": list(d.labels),
+        "scores": d.scores.tolist(),
+        "attributes": list(d.attributes),
+        "attribute_scores": d.attribute_scores.tolist(),
+    }
+
+
+def _detections_from_row(d: dict) -> Detections:
+    return Detections(
+        np.array(d["boxes"], np.float32).reshape(-1, 4),
+        tuple(d["labels"]),
+        np.array(d["scores"], np.float32),
+        tuple(d["attributes"]),
+        np.array(d["attribute_scores"], np.float32),
+    )
+
+
+def scene_arrow(scenes: list[Scene]) -> pa.Table:
+    """Arrow table of scenes: one row an image, with bytes, detections and (sim) depth and ground truth."""
+    images, objs = [], []
+    for s in scenes:
+        data = s.read_image_bytes()
+        images.append({"bytes": data, "path": f"{s.image_id}.png"})
+        o = s.objects
+        objs.append(
+            None
+            if o is None
+            else {
+                "instance_id": o.instance_ids.tolist(),
+                "category": list(o.categories),
+                "attribute": list(o.attributes),
+                "box": o.boxes.tolist(),
+                "center": o.centers.tolist(),
+                "extent": o.extents.tolist(),
+            }
+        )
+    schema = features("scenes").arrow_schema
+    cols = {
+        "image_id": [s.image_id for s in scenes],
+        "environment": [s.environment for s in scenes],
+        "subset": [s.subset for s in scenes],
+        "width": [s.width for s in scenes],
+        "height": [s.height for s in scenes],
+        "image": images,
+        "image_sha256": [hashlib.sha256(i["bytes"]).hexdigest() for i in images],
+        "detections": [_detections_row(s.detections) for s in scenes],
+        "attribute_detections": [
+            None if s.attribute_detections is None else _detections_row(s.attribute_detections)
+            for s in scenes
+        ],
+        "depth_png": [None if s.depth is None else encode_depth_png(s.depth) for s in scenes],
+        "intrinsics": [
+            None if s.intrinsics is None else s.intrinsics.reshape(-1).tolist() for s in scenes
+        ],
+        "objects": objs,
+    }
+    return pa.Table.from_pydict(cols, schema=schema)
+
+
+def write_parquet(table: pa.Table, path: Path) -> None:
+    """Write one shard; the same table gives the same bytes."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, path, compression="zstd", row_group_size=50_000, write_statistics=False)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def write_card(folder: Path, shards: dict[str, dict[str, int]], title: str, body: str) -> None:
+    """README.md dataset card: YAML `configs:` (one split per config) and `dataset_info`, then `body`."""
+    from datasets import SplitDict, SplitInfo
+    from datasets.info import DatasetInfo, DatasetInfosDict
+    from huggingface_hub import DatasetCardData
+
+    card = DatasetCardData()
+    infos = {}
+    configs = []
+    for config, splits in shards.items():
+        kind = "scenes" if config == SCENES else ("test" if config in TEST_CONFIGS else "train")
+        split_dict = SplitDict({s: SplitInfo(s, num_examples=n) for s, n in splits.items()})
+        infos[config] = DatasetInfo(features=features(kind), config_name=config, splits=split_dict)
+        entry: dict = {
+            "config_name": config,
+            "data_files": [{"split": s, "path": f"{config}/{s}-*.parquet"} for s in splits],
+        }
+        if config == DEFAULT_CONFIG:
+            entry["default"] = True
+        configs.append(entry)
+    DatasetInfosDict(infos).to_dataset_card_data(card)
+    card.configs = configs
+    text = f"---\n{card.to_yaml()}\n---\n\n# {title}\n\n{body}"
+    (folder / "README.md").write_text(text, encoding="utf-8")
+
+
+def read_manifest(folder: str | Path) -> dict:
+    with open(Path(folder) / MANIFEST, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def _boxes_from_column(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    values = col.flatten().to_numpy(zero_copy_only=False).astype(np.float32).reshape(-1, 4)
+    if col.null_count:
+        out = np.full((len(col), 4), np.nan, np.float32)
+        valid = ~np.asarray(col.is_null().to_numpy(zero_copy_only=False))
+        # flatten() drops null slots of a FixedSizeList
+        if len(values) == len(col):
+            out[valid] = values[valid]
+        else:
+            out[valid] = values
+        return out
+    return values
+
+
+def instructions_from_arrow(table: pa.Table) -> InstructionTable:
+    """An InstructionTable from a train/test/val shard (images, if embedded, are left out)."""
+
+    def text(name: str) -> np.ndarray:
+        return np.asarray(table.column(name).to_pylist(), dtype=object)
+
+    return InstructionTable(
+        uid=text("uid"),
+        image_id=text("image_id"),
+        action=text("action"),
+        text=text("instruction"),
+        box=_boxes_from_column(table.column("box")),
+        reference_box=_boxes_from_column(table.column("reference_box")),
+        preposition=text("preposition"),
+        generator=text("generator"),
+        generator_version=text("generator_version"),
+        template=text("template"),
+    )
+
+
+def read_instructions(folder: str | Path, config: str) -> InstructionTable:
+    """The instructions of one config of a built folder."""
+    split = split_name(config)
+    columns = [c for c in features("train")]
+    return instructions_from_arrow(
+        pq.read_table(Path(folder) / shard_path(config, split), columns=columns)
+    )
+
+
+def scenes_from_arrow(table: pa.Table, with_images: bool = True) -> list[Scene]:
+    """Scenes of a `scenes` shard (depth decoded lazily by the caller from `depth_png`)."""
+    out = []
+    rows = table.to_pylist()
+    for r in rows:
+        o = r.get("objects")
+        objects = (
+            None
+            if o is None
+            else GroundTruthObjects(
+                np.array(o["instance_id"], np.int32),
+                tuple(o["category"]),
+                tuple(o["attribute"]),
+                np.array(o["box"], np.float32).reshape(-1, 4),
+                np.array(o["center"], np.float32).reshape(-1, 3),
+                np.array(o["extent"], np.float32).reshape(-1, 3),
+            )
+        )
+        out.append(
+            Scene(
+                image_id=r["image_id"],
+                environment=r["environment"],
+                width=r["width"],
+                height=r["height"],
+                image=r["image"]["bytes"] if with_images and r.get("image") else None,
+                subset=r["subset"],
+                detections=_detections_from_row(r["detections"]),
+                attribute_detections=None
+                if r.get("attribute_detections") is None
+                else _detections_from_row(r["attribute_detections"]),
+                depth=None if r.get("depth_png") is None else decode_depth_png(r["depth_png"]),
+                intrinsics=None
+                if r.get("intrinsics") is None
+                else np.array(r["intrinsics"]).reshape(3, 3),
+                objects=objects,
+            )
+        )
+    return out
+
+
+def read_scenes(
+    folder: str | Path, with_images: bool = True, with_depth: bool = True
+) -> dict[str, Scene]:
+    """Every scene of a built folder by image id."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    columns = [
+        c
+        for c in features("scenes")
+        if (with_images or c != "image") and (with_depth or c != "depth_png")
+    ]
+    scenes: dict[str, Scene] = {}
+    for split in manifest["configs"][SCENES]:
+        table = pq.read_table(folder / shard_path(SCENES, split), columns=columns)
+        for s in scenes_from_arrow(table, with_images):
+            scenes[s.image_id] = s
+    return scenes
+
+
+def image_bytes_by_id(tables: Iterable[pa.Table]) -> dict[str, bytes]:
+    """image_id -> encoded image from tables with `image_id` and `image` columns."""
+    out: dict[str, bytes] = {}
+    for t in tables:
+        ids = t.column("image_id").to_pylist()
+        imgs = t.column("image").combine_chunks().field("bytes").to_pylist()
+        out.update(zip(ids, imgs))
+    return out

@@ -1,0 +1,37 @@
+"""OFA TSV in the official five-column format: id, image id, instruction, `x1,y1,x2,y2`, base64 image."""
+
+from __future__ import annotations
+
+import base64
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from vgpi.model import InstructionTable
+
+
+def format_box(box: np.ndarray) -> str:
+    """`x1,y1,x2,y2` with the shortest decimals that read back to the same float32 values."""
+    return ",".join(np.format_float_positional(np.float32(v), trim="-") for v in box)
+
+
+def write_ofa_tsv(
+    path: str | Path, table: InstructionTable, image_bytes: Callable[[str], bytes]
+) -> Path:
+    """Write `table` as an OFA visual-grounding TSV (as the official `pth2tsv.py` does); atomic."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    cache: dict[str, str] = {}
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        for i in range(len(table)):
+            image_id = table.image_id[i]
+            b64 = cache.get(image_id)
+            if b64 is None:
+                b64 = cache[image_id] = base64.b64encode(image_bytes(image_id)).decode("ascii")
+            text = " ".join(str(table.text[i]).split())  # no tabs or newlines inside a column
+            stem = image_id.rsplit("/", 1)[-1]
+            f.write(f"{i}\t{stem}\t{text}\t{format_box(table.box[i])}\t{b64}\n")
+    os.replace(tmp, path)
+    return path

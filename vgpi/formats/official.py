@@ -1,0 +1,342 @@
+"""Readers for the files of the official VGPI release (layout in DESIGN.md).
+
+Every reader either raises a FormatError at the first bad record or, given a `problems` list,
+records every bad record there and skips it, so `vgpi validate` can report all problems at once.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import hashlib
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from vgpi.boxes import box_problems
+from vgpi.errors import Problem, raise_or_collect
+from vgpi.formats.pth import load_pth
+from vgpi.model import Detections, InstructionTable, Scene
+
+PLACE_VERBS = ("place", "put", "move", "drop", "set", "release", "leave", "bring it", "position")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def infer_action(text: str) -> str:
+    """`place` for an instruction that starts with a placing verb, else `pick` (the release has no action column)."""
+    first = text.strip().lower()
+    return "place" if first.startswith(PLACE_VERBS) else "pick"
+
+
+@dataclass(frozen=True)
+class DecodedImage:
+    data: bytes
+    width: int
+    height: int
+    sha256: str
+
+
+def decode_image(data: bytes) -> DecodedImage:
+    """Decode an encoded image fully (so truncation is caught); raise ValueError if it is not one."""
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            im.load()
+            width, height = im.size
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise ValueError(f"not a decodable image ({exc})") from None
+    return DecodedImage(data, width, height, hashlib.sha256(data).hexdigest())
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the image header, without decoding the pixels."""
+    with Image.open(path) as im:
+        return im.size
+
+
+def _parse_box(text: str) -> np.ndarray:
+    parts = text.split(",")
+    if len(parts) != 4:
+        raise ValueError(f"box {text!r} needs 4 comma-separated numbers, got {len(parts)}")
+    try:
+        return np.array([float(p) for p in parts], np.float32)
+    except ValueError:
+        raise ValueError(f"box {text!r} is not 4 numbers") from None
+
+
+def read_refexp_tsv(
+    path: str | Path,
+    subset: str,
+    environment: str = "env1",
+    problems: list[Problem] | None = None,
+) -> tuple[InstructionTable, list[Scene]]:
+    """Read Test-H.tsv / Test-R.tsv: uid, image id, instruction, `x1,y1,x2,y2`, base64 image a line."""
+    path = Path(path)
+    fname = str(path)
+    rows: dict[str, list] = {k: [] for k in ("uid", "image_id", "text", "box")}
+    scenes: dict[str, Scene] = {}
+    decoded: dict[str, DecodedImage] = {}
+    seen: set[str] = set()
+    with open(path, encoding="utf-8", newline="") as f:
+        for lineno, line in enumerate(f, 1):
+            line = line.rstrip("\r\n")
+            if not line.strip():
+                continue
+            cols = line.split("\t")
+            if len(cols) != 5:
+                raise_or_collect(
+                    Problem(
+                        fname,
+                        f"line {lineno}",
+                        f"expected 5 tab-separated columns, got {len(cols)}",
+                    ),
+                    problems,
+                )
+                continue
+            uid, image_key, text, box_text, b64 = cols
+            try:
+                box = _parse_box(box_text)
+            except ValueError as exc:
+                raise_or_collect(Problem(fname, f"line {lineno}", str(exc)), problems)
+                continue
+            if not text.strip():
+                raise_or_collect(Problem(fname, f"line {lineno}", "instruction is empty"), problems)
+                continue
+            if uid in seen:
+                raise_or_collect(
+                    Problem(fname, f"line {lineno}", f"duplicate unique id {uid!r}"), problems
+                )
+                continue
+            image_id = f"{subset}/{image_key}"
+            image = decoded.get(b64)
+            if image is None:
+                try:
+                    raw = base64.b64decode(b64, validate=True)
+                except (binascii.Error, ValueError):
+                    raise_or_collect(
+                        Problem(fname, f"line {lineno}", "image column is not valid base64"),
+                        problems,
+                    )
+                    continue
+                try:
+                    image = decode_image(raw)
+                except ValueError as exc:
+                    raise_or_collect(Problem(fname, f"line {lineno}", f"image: {exc}"), problems)
+                    continue
+                decoded[b64] = image
+            if image_id in scenes and scenes[image_id].image != image.data:
+                raise_or_collect(
+                    Problem(
+                        fname,
+                        f"line {lineno}",
+                        f"image id {image_key!r} appears with two different images",
+                    ),
+                    problems,
+                )
+                continue
+            for _, msg in box_problems(box[None], image.width, image.height):
+                raise_or_collect(Problem(fname, f"line {lineno}", msg), problems)
+                break
+            else:
+                seen.add(uid)
+                rows["uid"].append(f"{subset}/{uid}")
+                rows["image_id"].append(image_id)
+                rows["text"].append(text)
+                rows["box"].append(box)
+                scenes.setdefault(
+                    image_id,
+                    Scene(
+                        image_id,
+                        environment,
+                        image.width,
+                        image.height,
+                        image=image.data,
+                        subset=subset,
+                    ),
+                )
+    table = InstructionTable.from_columns(
+        uid=rows["uid"],
+        image_id=rows["image_id"],
+        action=["pick"] * len(rows["uid"]),
+        text=rows["text"],
+        box=np.array(rows["box"], np.float32).reshape(-1, 4),
+    )
+    return table, sorted(scenes.values(), key=lambda s: s.image_id)
+
+
+def _list_records(obj: object, fname: str) -> list:
+    if not isinstance(obj, list):
+        raise_or_collect(
+            Problem(fname, None, f"expected a list of records, got {type(obj).__name__}"), None
+        )
+    return obj  # type: ignore[return-value]
+
+
+def read_sample_list(
+    path: str | Path,
+    image_dir: str | Path,
+    subset: str,
+    environment: str,
+    generator: str = "human",
+    problems: list[Problem] | None = None,
+) -> tuple[InstructionTable, list[Scene]]:
+    """Read Test-E.pth or ENVx_generated_samples.pth: `[file_name, '', [x1,y1,x2,y2], instruction, '']` records.
+
+    The images are looked up in `image_dir` (file names may carry a trailing newline, as in the release).
+    """
+    path, image_dir = Path(path), Path(image_dir)
+    fname = str(path)
+    records = _list_records(load_pth(path), fname)
+    sizes: dict[str, tuple[int, int] | None] = {}
+    keep: list[int] = []
+    files: list[str] = []
+    boxes = np.full((len(records), 4), np.nan, np.float32)
+    texts: list[str] = []
+    for i, rec in enumerate(records):
+        if not (isinstance(rec, (list, tuple)) and len(rec) == 5):
+            raise_or_collect(
+                Problem(fname, i, "expected [file_name, '', [x1, y1, x2, y2], instruction, '']"),
+                problems,
+            )
+            continue
+        file_name, _, box, text, _ = rec
+        if not isinstance(file_name, str) or not isinstance(text, str):
+            raise_or_collect(
+                Problem(fname, i, "file name and instruction must be strings"), problems
+            )
+            continue
+        file_name = file_name.strip()
+        try:
+            b = np.asarray(box, np.float32).reshape(4)
+        except (ValueError, TypeError):
+            raise_or_collect(Problem(fname, i, f"box {box!r} is not 4 numbers"), problems)
+            continue
+        if not text.strip():
+            raise_or_collect(Problem(fname, i, "instruction is empty"), problems)
+            continue
+        if file_name not in sizes:
+            img = image_dir / file_name
+            try:
+                sizes[file_name] = image_size(img)
+            except FileNotFoundError:
+                sizes[file_name] = None
+            except (UnidentifiedImageError, OSError):
+                raise_or_collect(Problem(str(img), None, "not a decodable image"), problems)
+                sizes[file_name] = None
+                continue
+        if sizes[file_name] is None:
+            raise_or_collect(
+                Problem(fname, i, f"image file {image_dir / file_name} is missing"), problems
+            )
+            continue
+        boxes[i] = b
+        keep.append(i)
+        files.append(file_name)
+        texts.append(text)
+    keep_arr = np.array(keep, dtype=np.int64)
+    boxes = boxes[keep_arr]
+    wh = np.array([sizes[f] for f in files], np.float64).reshape(-1, 2)
+    bad = box_problems(boxes, wh[:, 0], wh[:, 1])
+    for j, msg in bad:
+        raise_or_collect(Problem(fname, int(keep_arr[j]), msg), problems)
+    ok = np.ones(len(keep_arr), bool)
+    ok[[j for j, _ in bad]] = False
+    stems = [f"{subset}/{Path(f).stem}" for f in files]
+    table = InstructionTable.from_columns(
+        uid=[f"{subset}/{int(i)}" for i in keep_arr],
+        image_id=stems,
+        action=[infer_action(t) for t in texts],
+        text=texts,
+        box=boxes,
+        generator=generator,
+    ).select(ok)
+    scenes = [
+        Scene(
+            f"{subset}/{Path(f).stem}",
+            environment,
+            *sizes[f],
+            image_path=str(image_dir / f),
+            subset=subset,
+        )  # type: ignore[misc]
+        for f in sorted({f for f, o in zip(files, ok) if o})
+    ]
+    return table, scenes
+
+
+def read_detections(
+    path: str | Path,
+    attribute_vocab: list[str] | None = None,
+    problems: list[Problem] | None = None,
+) -> dict[str, Detections]:
+    """Read a detection `.pth`: `file_name -> [[class, [x1, y1, x2, y2, conf]] (, attribute scores)], ...]`.
+
+    The attribute variant adds a score vector over the 400 Visual Genome attributes to each
+    object; the best attribute and its score are kept (naming it needs `attribute_vocab`).
+    """
+    path = Path(path)
+    fname = str(path)
+    obj = load_pth(path)
+    if not isinstance(obj, dict):
+        raise_or_collect(
+            Problem(
+                fname, None, f"expected a dict file_name -> detections, got {type(obj).__name__}"
+            ),
+            None,
+        )
+    out: dict[str, Detections] = {}
+    for file_name, dets in obj.items():
+        key = str(file_name).strip()
+        try:
+            out[key] = _parse_detections(dets, attribute_vocab)
+        except (ValueError, TypeError, IndexError) as exc:
+            raise_or_collect(Problem(fname, key, f"bad detection list: {exc}"), problems)
+    return out
+
+
+def _parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detections:
+    if not dets:
+        return Detections.empty()
+    labels = [str(d[0]) for d in dets]
+    arr = np.array([d[1][:5] for d in dets], np.float32)
+    if arr.ndim != 2 or arr.shape[1] != 5:
+        raise ValueError("each detection needs [class, [x1, y1, x2, y2, conf]]")
+    if not np.isfinite(arr).all():
+        raise ValueError("a box or score is not finite")
+    attrs: list[str] = []
+    ascores: list[float] = []
+    if len(dets[0]) >= 3:
+        for d in dets:
+            scores = np.asarray(d[2], np.float32).reshape(-1)
+            best = int(np.argmax(scores))
+            if attribute_vocab is None:
+                raise ValueError(
+                    "attribute scores found: pass the attribute vocabulary (attributes_vocab.txt)"
+                )
+            if len(scores) != len(attribute_vocab):
+                raise ValueError(
+                    f"{len(scores)} attribute scores for a vocabulary of {len(attribute_vocab)}"
+                )
+            attrs.append(attribute_vocab[best])
+            ascores.append(float(scores[best]))
+    return Detections(arr[:, :4], labels, arr[:, 4], tuple(attrs), np.asarray(ascores, np.float32))
+
+
+def read_attribute_vocab(path: str | Path) -> list[str]:
+    """The attribute names of a Visual Genome vocabulary file (first synonym of each line)."""
+    with open(path, encoding="utf-8") as f:
+        return [line.split(",")[0].strip().lower() for line in f if line.strip()]
+
+
+def read_image_folder(folder: str | Path, subset: str, environment: str) -> list[Scene]:
+    """Scenes for every image in a train folder (ENV1_train/, ENV2_train/), sizes from the headers."""
+    folder = Path(folder)
+    scenes = []
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() in IMAGE_SUFFIXES:
+            w, h = image_size(p)
+            scenes.append(
+                Scene(f"{subset}/{p.stem}", environment, w, h, image_path=str(p), subset=subset)
+            )
+    return scenes

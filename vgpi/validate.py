@@ -1,0 +1,192 @@
+"""`vgpi validate`: check a built folder (or an official source folder) and report every problem."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+from PIL import Image
+
+from vgpi.boxes import box_problems
+from vgpi.errors import Problem, VgpiError
+from vgpi.formats import hf
+
+
+def validate_path(path: str | Path) -> list[Problem]:
+    """Every problem of a built dataset folder, or of an official release folder."""
+    path = Path(path)
+    if (path / hf.MANIFEST).is_file():
+        return validate_folder(path)
+    from vgpi.build import read_official_source
+
+    problems: list[Problem] = []
+    try:
+        read_official_source(path, problems)
+    except VgpiError as exc:
+        problems.append(getattr(exc, "problem", Problem(str(path), None, str(exc))))
+    return problems
+
+
+def _check_image(data: bytes | None, width: int, height: int) -> str | None:
+    if not data:
+        return "image bytes are missing"
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            im.load()
+            size = im.size
+    except Exception as exc:
+        return f"image does not decode ({type(exc).__name__})"
+    if size != (width, height):
+        return f"image is {size[0]} x {size[1]} but the row says {width} x {height}"
+    return None
+
+
+def validate_folder(folder: str | Path) -> list[Problem]:
+    """Schema, checksums, row counts, boxes, images, texts, ids and train/test separation."""
+    folder = Path(folder)
+    problems: list[Problem] = []
+    try:
+        manifest = hf.read_manifest(folder)
+    except (OSError, ValueError) as exc:
+        return [Problem(str(folder / hf.MANIFEST), None, f"unreadable manifest: {exc}")]
+
+    for rel, meta in sorted(manifest.get("files", {}).items()):
+        p = folder / rel
+        if not p.is_file():
+            problems.append(Problem(str(p), None, "listed in the manifest but missing"))
+            continue
+        if hf.sha256_file(p) != meta["sha256"]:
+            problems.append(
+                Problem(str(p), None, "sha256 differs from the manifest (file changed?)")
+            )
+        try:
+            rows = pq.ParquetFile(p).metadata.num_rows
+        except Exception as exc:
+            problems.append(Problem(str(p), None, f"not a readable parquet file ({exc})"))
+            continue
+        if rows != meta["rows"]:
+            problems.append(Problem(str(p), None, f"{rows} rows, the manifest says {meta['rows']}"))
+    if problems:
+        return problems  # content checks on changed files would only repeat the same news
+
+    scene_sizes: dict[str, tuple[int, int]] = {}
+    train_hashes: dict[str, str] = {}
+    test_hashes: dict[str, str] = {}
+    for config, splits in manifest["configs"].items():
+        kind = (
+            "scenes" if config == hf.SCENES else ("train" if config in hf.TRAIN_CONFIGS else "test")
+        )
+        expected = list(hf.features(kind))
+        for split in splits:
+            p = folder / hf.shard_path(config, split)
+            fname = str(p)
+            names = pq.ParquetFile(p).schema_arrow.names
+            if names != expected:
+                missing = sorted(set(expected) - set(names))
+                extra = sorted(set(names) - set(expected))
+                problems.append(
+                    Problem(fname, None, f"schema differs: missing {missing}, unexpected {extra}")
+                )
+                continue
+            if kind == "scenes":
+                problems += _check_scenes(p, scene_sizes, train_hashes, test_hashes)
+            else:
+                problems += _check_instructions(p, config, kind, scene_sizes)
+    for sha in sorted(set(train_hashes) & set(test_hashes)):
+        problems.append(
+            Problem(
+                str(folder / hf.SCENES),
+                test_hashes[sha],
+                f"test image is also in a train split as {train_hashes[sha]} (same content)",
+            )
+        )
+    return problems
+
+
+def _check_scenes(
+    path: Path,
+    sizes: dict[str, tuple[int, int]],
+    train_hashes: dict[str, str],
+    test_hashes: dict[str, str],
+) -> list[Problem]:
+    problems: list[Problem] = []
+    table = pq.read_table(
+        path,
+        columns=["image_id", "subset", "width", "height", "image", "image_sha256", "detections"],
+    )
+    ids = table.column("image_id").to_pylist()
+    subsets = table.column("subset").to_pylist()
+    widths = table.column("width").to_pylist()
+    heights = table.column("height").to_pylist()
+    images = table.column("image").combine_chunks().field("bytes").to_pylist()
+    shas = table.column("image_sha256").to_pylist()
+    dets = table.column("detections").to_pylist()
+    for i, image_id in enumerate(ids):
+        rec = f"row {i} ({image_id})"
+        if image_id in sizes:
+            problems.append(Problem(str(path), rec, "duplicate image id"))
+            continue
+        sizes[image_id] = (widths[i], heights[i])
+        msg = _check_image(images[i], widths[i], heights[i])
+        if msg:
+            problems.append(Problem(str(path), rec, msg))
+            continue
+        sha = hashlib.sha256(images[i]).hexdigest()
+        if sha != shas[i]:
+            problems.append(Problem(str(path), rec, "image_sha256 does not match the image bytes"))
+        (train_hashes if "train" in subsets[i] else test_hashes).setdefault(sha, image_id)
+        boxes = np.array(dets[i]["boxes"], np.float64).reshape(-1, 4)
+        if not np.isfinite(boxes).all():
+            problems.append(Problem(str(path), rec, "a detection box is not finite"))
+    return problems
+
+
+def _check_instructions(
+    path: Path, config: str, kind: str, sizes: dict[str, tuple[int, int]]
+) -> list[Problem]:
+    problems: list[Problem] = []
+    fname = str(path)
+    table = pq.read_table(path)
+    instr = hf.instructions_from_arrow(table)
+    uids = instr.uid
+    uniq, counts = np.unique(uids.astype(str), return_counts=True)
+    for u, c in zip(uniq[counts > 1], counts[counts > 1]):
+        problems.append(Problem(fname, f"uid {u}", f"unique id appears {c} times"))
+    empty = np.flatnonzero([not str(t).strip() for t in instr.text])
+    for i in empty:
+        problems.append(Problem(fname, f"row {i} (uid {uids[i]})", "instruction is empty"))
+    if kind == "test":
+        w = np.asarray(table.column("width").to_numpy(), np.float64)
+        h = np.asarray(table.column("height").to_numpy(), np.float64)
+        images = table.column("image").combine_chunks().field("bytes").to_pylist()
+        checked: dict[str, str | None] = {}
+        for i, data in enumerate(images):
+            key = hashlib.sha256(data or b"").hexdigest() + f":{w[i]}x{h[i]}"
+            if key not in checked:
+                checked[key] = _check_image(data, int(w[i]), int(h[i]))
+            if checked[key]:
+                problems.append(Problem(fname, f"row {i} (uid {uids[i]})", checked[key]))  # type: ignore[arg-type]
+    else:
+        known = np.array([image_id in sizes for image_id in instr.image_id])
+        for i in np.flatnonzero(~known):
+            problems.append(
+                Problem(
+                    fname,
+                    f"row {i} (uid {uids[i]})",
+                    f"image id {instr.image_id[i]} is not in the scenes config",
+                )
+            )
+        wh = np.array([sizes.get(k, (np.inf, np.inf)) for k in instr.image_id], np.float64).reshape(
+            -1, 2
+        )
+        w, h = wh[:, 0], wh[:, 1]
+    for i, msg in box_problems(instr.box, w, h):
+        problems.append(Problem(fname, f"row {i} (uid {uids[i]})", msg))
+    ref_ok = ~np.isnan(instr.reference_box).any(1)
+    for i, msg in box_problems(instr.reference_box[ref_ok], w[ref_ok], h[ref_ok]):
+        j = int(np.flatnonzero(ref_ok)[i])
+        problems.append(Problem(fname, f"row {j} (uid {uids[j]})", f"reference {msg}"))
+    return problems
