@@ -22,7 +22,8 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 stamp="$VENV/.vgpi-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ scripts/setup.sh -nt "$stamp" ]; then
-  "$VENV/bin/python" -m pip install -q "$TORCH_SPEC"
-  "$VENV/bin/python" -m pip install -q -e '.[dev]'
+  # pip warns about every absent local index folder on these machines: keep only real messages
+  "$VENV/bin/python" -m pip install -q "$TORCH_SPEC" 2> >(grep -v 'is ignored' >&2)
+  "$VENV/bin/python" -m pip install -q -e '.[dev]' 2> >(grep -v 'is ignored' >&2)
   touch "$stamp"
 fi

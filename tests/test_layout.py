@@ -29,8 +29,12 @@ def test_leaf_folders_do_not_import_each_other() -> None:
     for folder, package in LEAVES.items():
         others = [p for f, p in LEAVES.items() if f != folder]
         for path in modules(folder):
-            bad = [n for n in imports_of(path) if any(n == o or n.startswith(o + ".") for o in others)]
-            assert not bad, f"{path.relative_to(ROOT)} imports {bad}; {package} may use only the vgpi data model"
+            bad = [
+                n for n in imports_of(path) if any(n == o or n.startswith(o + ".") for o in others)
+            ]
+            assert not bad, (
+                f"{path.relative_to(ROOT)} imports {bad}; {package} may use only the vgpi data model"
+            )
 
 
 def test_data_model_does_not_import_its_users() -> None:
@@ -38,14 +42,18 @@ def test_data_model_does_not_import_its_users() -> None:
         rel = str(path.relative_to(ROOT))
         if rel.startswith(ORCHESTRATION):
             continue
-        bad = [n for n in imports_of(path) for p in LEAVES.values() if n == p or n.startswith(p + ".")]
+        bad = [
+            n for n in imports_of(path) for p in LEAVES.values() if n == p or n.startswith(p + ".")
+        ]
         assert not bad, f"{rel} imports {bad}; only the CLI and orchestration may"
 
 
 def test_simulated_annotator_is_independent_of_generators() -> None:
     for path in modules("vgpi/sim") if (ROOT / "vgpi/sim").is_dir() else []:
         bad = [n for n in imports_of(path) if n.startswith("vgpi.generators")]
-        assert not bad, f"{path.relative_to(ROOT)} imports {bad}: test phrasing must stay independent"
+        assert not bad, (
+            f"{path.relative_to(ROOT)} imports {bad}: test phrasing must stay independent"
+        )
 
 
 def test_no_top_level_eval_package_is_imported() -> None:

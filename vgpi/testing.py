@@ -35,47 +35,58 @@ def _save_pth(obj: object, path: Path) -> None:
     torch.save(obj, path, _use_new_zipfile_serialization=False)  # the release's legacy format
 
 
+def _spread(total: int, n: int) -> list[int]:
+    """`total` items over `n` images as evenly as possible."""
+    return [total // n + (i < total % n) for i in range(n)]
+
+
 def write_release(
     root: str | Path,
     seed: int = 0,
     test_images: tuple[int, int, int] = (3, 3, 2),
-    test_instructions_per_image: int = 2,
+    test_instructions: tuple[int, int, int] = (6, 6, 2),
     train_images: tuple[int, int] = (4, 2),
-    generated_per_image: int = 5,
+    generated: tuple[int, int] = (20, 10),
 ) -> Path:
-    """Write Test-H/R TSVs, Test-E.pth + PNGs, train folders, generated samples and detections."""
+    """Write Test-H/R TSVs, Test-E.pth + PNGs, train folders, generated samples and detections.
+
+    `test_instructions` counts Test-E's pick instructions; each gets a place instruction too.
+    The defaults make a tiny release; `benchmarks/bench_build.py` asks for the paper's sizes.
+    """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     uid = 0
-    for name, n_img in zip(("Test-H.tsv", "Test-R.tsv"), test_images[:2]):
+    for name, n_img, n_instr in zip(
+        ("Test-H.tsv", "Test-R.tsv"), test_images[:2], test_instructions[:2]
+    ):
         lines = []
-        for i in range(n_img):
+        for i, k in enumerate(_spread(n_instr, n_img)):
             b64 = base64.b64encode(_image(rng)).decode()
-            for _ in range(test_instructions_per_image):
+            for _ in range(k):
                 box = ",".join(f"{v}" for v in _box(rng))
                 cls = CLASSES[int(rng.integers(len(CLASSES)))]
-                lines.append(
-                    f"{uid}\t{1000 * (name == 'Test-R.tsv') + i}\tpick the {cls} on the left\t{box}\t{b64}"
-                )
+                image_key = 1000 * (name == "Test-R.tsv") + i
+                lines.append(f"{uid}\t{image_key}\tpick the {cls} on the left\t{box}\t{b64}")
                 uid += 1
         (root / name).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
     (root / "Test-E").mkdir(exist_ok=True)
     records = []
-    for i in range(test_images[2]):
+    for i, k in enumerate(_spread(test_instructions[2], test_images[2])):
         fname = f"{i:04d}.png"
         (root / "Test-E" / fname).write_bytes(_image(rng))
-        records.append([fname, "", _box(rng), "pick up the red cup", ""])
-        records.append([fname, "", _box(rng), "place it in front of the bowl", ""])
+        for _ in range(k):
+            records.append([fname, "", _box(rng), "pick up the red cup", ""])
+            records.append([fname, "", _box(rng), "place it in front of the bowl", ""])
     _save_pth(records, root / "Test-E.pth")
 
-    for env, n_img in zip(("ENV1", "ENV2"), train_images):
+    for env, n_img, n_gen in zip(("ENV1", "ENV2"), train_images, generated):
         folder = root / f"{env}_train"
         folder.mkdir(exist_ok=True)
         samples = []
         detections = {}
-        for i in range(n_img):
+        for i, k_gen in enumerate(_spread(n_gen, n_img)):
             fname = f"{i:04d}.png"
             (folder / fname).write_bytes(_image(rng))
             dets = []
@@ -83,18 +94,11 @@ def write_release(
                 cls = CLASSES[int(rng.integers(len(CLASSES)))]
                 dets.append([cls, [*_box(rng), float(rng.uniform(0.2, 1.0))]])
             detections[fname] = dets
-            for k in range(generated_per_image):
+            for k in range(k_gen):
                 cls, box = dets[k % len(dets)][0], dets[k % len(dets)][1][:4]
                 text = f"pick the leftmost {cls}" if k % 2 else f"place it next to the {cls}"
-                samples.append(
-                    [
-                        fname + "\n" if k == 0 else fname,
-                        "useless placeholder",
-                        box,
-                        text,
-                        "useless placeholder",
-                    ]
-                )
+                name = fname + "\n" if k == 0 else fname  # the release keeps some newlines
+                samples.append([name, "useless placeholder", box, text, "useless placeholder"])
         _save_pth(samples, root / f"{env}_generated_samples.pth")
         det_dir = root / "detection_results" / f"{env}_train"
         det_dir.mkdir(parents=True, exist_ok=True)
