@@ -127,6 +127,7 @@ class Scene:
     attribute_detections: Detections | None = None
     depth: np.ndarray | None = None
     intrinsics: np.ndarray | None = None
+    camera_pose: np.ndarray | None = None  # 4 x 4 camera-to-world (simulated scenes)
     objects: GroundTruthObjects | None = None
 
     def __post_init__(self) -> None:
@@ -148,6 +149,13 @@ class Scene:
             if k.shape != (3, 3):
                 raise DataError(f"scene {self.image_id}: intrinsics must be 3 x 3, got {k.shape}")
             object.__setattr__(self, "intrinsics", k)
+        if self.camera_pose is not None:
+            pose = np.asarray(self.camera_pose, dtype=np.float64)
+            if pose.shape != (4, 4):
+                raise DataError(
+                    f"scene {self.image_id}: camera_pose must be 4 x 4, got {pose.shape}"
+                )
+            object.__setattr__(self, "camera_pose", pose)
 
     def read_image_bytes(self) -> bytes:
         """The encoded image, from memory or from its path."""
@@ -173,6 +181,8 @@ class Instruction:
     generator: str = "human"
     generator_version: str = ""
     template: str = ""
+    target_instance: int = -1  # ground-truth object id when known (simulated scenes)
+    place_region: np.ndarray | None = None  # table region x1, y1, x2, y2 (world metres) for place
 
     def __post_init__(self) -> None:
         if self.action not in ACTIONS:
@@ -223,6 +233,8 @@ class InstructionTable:
     generator: np.ndarray
     generator_version: np.ndarray
     template: np.ndarray
+    target_instance: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    place_region: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
 
     def __post_init__(self) -> None:
         box = as_xyxy(self.box, "instructions.box")
@@ -235,6 +247,16 @@ class InstructionTable:
             raise DataError(f"instructions.reference_box: expected {n} rows, got {len(ref)}")
         object.__setattr__(self, "box", box)
         object.__setattr__(self, "reference_box", ref)
+        target = np.asarray(self.target_instance, np.int32).reshape(-1)
+        if target.size == 0:
+            target = np.full(n, -1, np.int32)
+        region = np.asarray(self.place_region, np.float32).reshape(-1, 4)
+        if len(region) == 0:
+            region = np.full((n, 4), np.nan, np.float32)
+        if len(target) != n or len(region) != n:
+            raise DataError(f"instructions: target_instance / place_region need {n} rows")
+        object.__setattr__(self, "target_instance", target)
+        object.__setattr__(self, "place_region", region)
         for name in _TABLE_TEXT_COLUMNS:
             col = getattr(self, name)
             if isinstance(col, str):
@@ -272,6 +294,10 @@ class InstructionTable:
             reference_box=np.array(
                 [nan4 if r.reference_box is None else r.reference_box for r in rows], np.float32
             ).reshape(-1, 4),
+            target_instance=np.array([r.target_instance for r in rows], np.int32),
+            place_region=np.array(
+                [nan4 if r.place_region is None else r.place_region for r in rows], np.float32
+            ).reshape(-1, 4),
         )
 
     @classmethod
@@ -285,6 +311,8 @@ class InstructionTable:
             **cols,
             box=np.concatenate([t.box for t in tables]),
             reference_box=np.concatenate([t.reference_box for t in tables]),
+            target_instance=np.concatenate([t.target_instance for t in tables]),
+            place_region=np.concatenate([t.place_region for t in tables]),
         )
 
     def __len__(self) -> int:
@@ -292,6 +320,7 @@ class InstructionTable:
 
     def __getitem__(self, i: int) -> Instruction:
         ref = self.reference_box[i]
+        region = self.place_region[i]
         return Instruction(
             uid=self.uid[i],
             image_id=self.image_id[i],
@@ -303,6 +332,8 @@ class InstructionTable:
             generator=self.generator[i],
             generator_version=self.generator_version[i],
             template=self.template[i],
+            target_instance=int(self.target_instance[i]),
+            place_region=None if np.isnan(region).any() else region,
         )
 
     def select(self, index: np.ndarray) -> InstructionTable:

@@ -57,6 +57,8 @@ def features(kind: str):  # -> datasets.Features
         "generator": Value("string"),
         "generator_version": Value("string"),
         "template": Value("string"),
+        "target_instance": Value("int32"),
+        "place_region": box,
     }
     if kind == "train":
         return Features(instr)
@@ -98,6 +100,7 @@ def features(kind: str):  # -> datasets.Features
                 },
                 "depth_png": Value("binary"),
                 "intrinsics": List(Value("float64"), length=9),
+                "camera_pose": List(Value("float64"), length=16),
                 "objects": {
                     "instance_id": List(Value("int32")),
                     "category": List(Value("string")),
@@ -142,6 +145,8 @@ def instruction_arrow(table: InstructionTable, scenes: dict[str, Scene] | None =
             "generator": pa.array(table.generator.tolist(), pa.string()),
             "generator_version": pa.array(table.generator_version.tolist(), pa.string()),
             "template": pa.array(table.template.tolist(), pa.string()),
+            "target_instance": pa.array(table.target_instance, pa.int32()),
+            "place_region": _box_array(table.place_region),
         }
     )
     schema = features("test" if scenes is not None else "train").arrow_schema
@@ -223,6 +228,9 @@ def scene_arrow(scenes: list[Scene]) -> pa.Table:
             for s in scenes
         ],
         "depth_png": [None if s.depth is None else encode_depth_png(s.depth) for s in scenes],
+        "camera_pose": [
+            None if s.camera_pose is None else s.camera_pose.reshape(-1).tolist() for s in scenes
+        ],
         "intrinsics": [
             None if s.intrinsics is None else s.intrinsics.reshape(-1).tolist() for s in scenes
         ],
@@ -308,6 +316,8 @@ def instructions_from_arrow(table: pa.Table) -> InstructionTable:
         generator=text("generator"),
         generator_version=text("generator_version"),
         template=text("template"),
+        target_instance=table.column("target_instance").to_numpy(),
+        place_region=_boxes_from_column(table.column("place_region")),
     )
 
 
@@ -354,6 +364,9 @@ def scenes_from_arrow(table: pa.Table, with_images: bool = True) -> list[Scene]:
                 intrinsics=None
                 if r.get("intrinsics") is None
                 else np.array(r["intrinsics"]).reshape(3, 3),
+                camera_pose=None
+                if r.get("camera_pose") is None
+                else np.array(r["camera_pose"]).reshape(4, 4),
                 objects=objects,
             )
         )
