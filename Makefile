@@ -9,10 +9,9 @@ setup:
 	@bash scripts/setup.sh
 
 run: setup
-	$(BIN)/python -m vgpi.testing $(DATA)/demo-release
-	$(BIN)/vgpi build --source $(DATA)/demo-release --out $(DATA)/vgpi-demo
-	$(BIN)/vgpi validate $(DATA)/vgpi-demo
-	$(BIN)/vgpi info $(DATA)/vgpi-demo
+	$(BIN)/vgpi build --out $(DATA)/vgpi-sim
+	$(BIN)/vgpi validate $(DATA)/vgpi-sim
+	$(BIN)/vgpi info $(DATA)/vgpi-sim
 
 test: setup
 	$(BIN)/ruff check .
@@ -31,3 +30,4 @@ format: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_build.py
+	$(BIN)/python benchmarks/bench_sim.py

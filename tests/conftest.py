@@ -37,3 +37,11 @@ def real_dir() -> Path:
     if not REAL.is_dir():
         pytest.skip(f"real VGPI material not found at {REAL} (it lives in ../shared/vgpi-real)")
     return REAL
+
+
+@pytest.fixture(scope="session")
+def sim_built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small VGPI-Sim build (5% of every split, at least one image each)."""
+    from vgpi.sim import build_sim
+
+    return build_sim(tmp_path_factory.mktemp("sim") / "vgpi-sim", seed=0, scale=0.05)

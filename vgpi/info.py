@@ -24,8 +24,8 @@ def _stats(values: np.ndarray) -> dict[str, float]:
     }
 
 
-def dataset_info(folder: str | Path) -> dict:
-    """Statistics of a built folder, as a JSON-ready dict."""
+def dataset_info(folder: str | Path, real_detections: str | Path | None = None) -> dict:
+    """Statistics of a built folder, as a JSON-ready dict; with a real detection file, both detectors'."""
     folder = Path(folder)
     manifest = hf.read_manifest(folder)
     out: dict = {
@@ -59,6 +59,7 @@ def dataset_info(folder: str | Path) -> dict:
             "rows": t.num_rows,
             "subsets": per_subset,
         }
+    out["detector"] = _detector_comparison(folder, real_detections)
     for config, splits in manifest["configs"].items():
         if config == hf.SCENES:
             continue
@@ -82,6 +83,21 @@ def dataset_info(folder: str | Path) -> dict:
                     "box_area_fraction": _stats(rel[np.isfinite(rel)]),
                 }
             }
+    return out
+
+
+def _detector_comparison(folder: Path, real: str | Path | None) -> dict:
+    from vgpi.detection_stats import detection_stats
+    from vgpi.formats.official import read_detections
+
+    scenes = hf.read_scenes(folder, with_images=False, with_depth=False)
+    by_env: dict[str, list] = {}
+    for s in scenes.values():
+        if "train" in s.subset:
+            by_env.setdefault(s.environment, []).append(s.detections)
+    out = {f"{env} train": detection_stats(d) for env, d in sorted(by_env.items())}
+    if real is not None:
+        out[f"real ({Path(real).name})"] = detection_stats(read_detections(real).values())
     return out
 
 
@@ -111,4 +127,25 @@ def format_info(info: dict) -> str:
                     f"{config:<12}{split:<12}{s['rows']:>8}{s['images']:>8}  {acts}; "
                     f"{w.get('mean', 0):.1f} words; box {100 * a.get('mean', 0):.2f}% of image"
                 )
+    det = info.get("detector", {})
+    if det:
+        lines += ["", f"{'detections':<34}" + "".join(f"{k[:22]:>24}" for k in det)]
+        rows = [
+            (
+                "per image min / median / max",
+                lambda d: "{min} / {median:g} / {max}".format(**d["detections_per_image"]),
+            ),
+            (
+                "score p5 / p50 / p95",
+                lambda d: "{p5:.2f} / {p50:.2f} / {p95:.2f}".format(**d["score_percentiles"]),
+            ),
+            ("scene-part share", lambda d: f"{100 * d['scene_part_share']:.1f}%"),
+        ]
+        for name, fmt in rows:
+            lines.append(
+                f"{name:<34}"
+                + "".join(
+                    f"{fmt(d) if 'score_percentiles' in d else '-':>24}" for d in det.values()
+                )
+            )
     return "\n".join(lines)

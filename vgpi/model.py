@@ -128,6 +128,7 @@ class Scene:
     depth: np.ndarray | None = None
     intrinsics: np.ndarray | None = None
     camera_pose: np.ndarray | None = None  # 4 x 4 camera-to-world (simulated scenes)
+    instance_map: np.ndarray | None = None  # (H, W) object id of each pixel, 0 for none (simulated)
     objects: GroundTruthObjects | None = None
 
     def __post_init__(self) -> None:
@@ -144,6 +145,13 @@ class Scene:
                     f"scene {self.image_id}: depth must be ({self.height}, {self.width}), got {depth.shape}"
                 )
             object.__setattr__(self, "depth", depth)
+        if self.instance_map is not None:
+            imap = np.asarray(self.instance_map, dtype=np.int32)
+            if imap.shape != (self.height, self.width):
+                raise DataError(
+                    f"scene {self.image_id}: instance_map must be ({self.height}, {self.width}), got {imap.shape}"
+                )
+            object.__setattr__(self, "instance_map", imap)
         if self.intrinsics is not None:
             k = np.asarray(self.intrinsics, dtype=np.float64)
             if k.shape != (3, 3):

@@ -99,6 +99,7 @@ def features(kind: str):  # -> datasets.Features
                     "attribute_scores": List(Value("float32")),
                 },
                 "depth_png": Value("binary"),
+                "instance_png": Value("binary"),
                 "intrinsics": List(Value("float64"), length=9),
                 "camera_pose": List(Value("float64"), length=16),
                 "objects": {
@@ -162,6 +163,22 @@ def encode_depth_png(depth_m: np.ndarray) -> bytes:
     if not ok:
         raise RuntimeError("could not encode depth as PNG")
     return buf.tobytes()
+
+
+def encode_uint16_png(values: np.ndarray) -> bytes:
+    """A 16-bit single-channel PNG (instance ids)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.asarray(values).astype(np.uint16))
+    if not ok:
+        raise RuntimeError("could not encode a 16-bit PNG")
+    return buf.tobytes()
+
+
+def decode_uint16_png(data: bytes) -> np.ndarray:
+    import cv2
+
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED).astype(np.int32)
 
 
 def decode_depth_png(data: bytes) -> np.ndarray:
@@ -228,6 +245,9 @@ def scene_arrow(scenes: list[Scene]) -> pa.Table:
             for s in scenes
         ],
         "depth_png": [None if s.depth is None else encode_depth_png(s.depth) for s in scenes],
+        "instance_png": [
+            None if s.instance_map is None else encode_uint16_png(s.instance_map) for s in scenes
+        ],
         "camera_pose": [
             None if s.camera_pose is None else s.camera_pose.reshape(-1).tolist() for s in scenes
         ],
@@ -361,6 +381,9 @@ def scenes_from_arrow(table: pa.Table, with_images: bool = True) -> list[Scene]:
                 if r.get("attribute_detections") is None
                 else _detections_from_row(r["attribute_detections"]),
                 depth=None if r.get("depth_png") is None else decode_depth_png(r["depth_png"]),
+                instance_map=None
+                if r.get("instance_png") is None
+                else decode_uint16_png(r["instance_png"]),
                 intrinsics=None
                 if r.get("intrinsics") is None
                 else np.array(r["intrinsics"]).reshape(3, 3),
@@ -382,7 +405,7 @@ def read_scenes(
     columns = [
         c
         for c in features("scenes")
-        if (with_images or c != "image") and (with_depth or c != "depth_png")
+        if (with_images or c != "image") and (with_depth or c not in ("depth_png", "instance_png"))
     ]
     scenes: dict[str, Scene] = {}
     for split in manifest["configs"][SCENES]:

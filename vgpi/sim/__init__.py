@@ -1,0 +1,47 @@
+"""VGPI-Sim: the embedded default dataset, two procedurally generated RGB-D tabletop environments."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from vgpi.build import BuildInputs, card_body, default_home, write_dataset
+from vgpi.model import InstructionTable
+
+SIM_VERSION = "1.0.0"
+
+
+def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) -> BuildInputs:
+    """Every VGPI-Sim scene and annotator instruction, ready for the shared writer."""
+    from vgpi.sim.dataset import ANNOTATOR_VERSION, SPLITS, build_split_scenes, scaled
+
+    workers = workers if workers is not None else min(2, os.cpu_count() or 1)
+    scenes = []
+    configs: dict[str, InstructionTable] = {}
+    val: list[InstructionTable] = []
+    for spec in SPLITS:
+        split_scenes, table = build_split_scenes(scaled(spec, scale), seed, workers)
+        scenes += split_scenes
+        if spec.name.startswith("val"):
+            val.append(table)
+        elif spec.instructions:
+            configs[spec.name] = table
+    configs["val"] = InstructionTable.concat(val)
+    return BuildInputs(
+        name="vgpi-sim",
+        scenes=sorted(scenes, key=lambda s: s.image_id),
+        configs=configs,
+        source_kind="sim",
+        source_files={},
+        generators={"sim-annotator": ANNOTATOR_VERSION},
+        seed=seed,
+        card_body=card_body("vgpi-sim"),
+    )
+
+
+def build_sim(
+    out: str | Path | None = None, seed: int = 0, scale: float = 1.0, version: str = SIM_VERSION
+) -> Path:
+    """`vgpi build` with no source: render, detect, annotate, write and validate VGPI-Sim."""
+    target = Path(out) if out is not None else default_home() / f"vgpi-sim-{version}"
+    return write_dataset(sim_inputs(seed, scale), target, version)

@@ -133,7 +133,6 @@ ENV_CATEGORIES: dict[str, tuple[str, ...]] = {
     "env2": (
         "cup",
         "can",
-        "bottle",
         "ball",
         "bear",
         "box",
@@ -188,6 +187,15 @@ def mesh_parts(category: Category, size: float, height: float, yaw: float, colou
         cyl(s * 0.38, h * 0.26, h * 0.74, light)
     elif category.shape == "sphere":
         sphere(s, (0, 0, s), rgb, 14)
+        if category.name == "ball":  # a seam around the ball
+            cyl(s * 1.01, s * 0.12, s * 0.94, light, 24)
+        elif category.name == "apple":
+            cyl(0.003, s * 0.45, s * 1.85, np.array([0.35, 0.22, 0.1]), 6)
+            sphere(s * 0.22, (s * 0.2, 0, s * 2.0), np.array([0.2, 0.6, 0.2]), 5)
+        elif category.name == "tomato":
+            cyl(s * 0.35, s * 0.12, s * 1.9, np.array([0.15, 0.5, 0.15]), 8)
+        elif category.name == "orange":
+            sphere(s * 0.12, (0, 0, s * 2.0), np.array([0.45, 0.5, 0.15]), 5)
     elif category.shape == "bear":
         sphere(s, (0, 0, s), rgb)
         sphere(s * 0.7, (0, 0, 2 * s + s * 0.55), rgb)

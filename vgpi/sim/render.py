@@ -49,18 +49,31 @@ def _box_mesh(size: tuple[float, float, float], center: tuple[float, float, floa
     return m
 
 
+def _gripper_anchor(env: EnvSpec, side: float, height: float = 0.09) -> np.ndarray:
+    """The world point at `height` above the table seen at the lower image edge, left or right."""
+    cam = env.camera
+    u, v = cam.width * (0.5 + 0.3 * side), cam.height * 0.9
+    d = cam.rotation @ np.array([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0])
+    eye = np.array(cam.eye)
+    return eye + d * (height - eye[2]) / d[2]
+
+
 def _robot_parts(env: EnvSpec, side: float):
-    """A two-finger gripper near the camera at the lower image edge (`side` -1 left, +1 right)."""
+    """A two-finger gripper entering from the lower image edge (`side` -1 left, +1 right)."""
     import open3d as o3d
 
-    x, y, z = side * 0.28, -0.16, 0.10
+    x, y, z = _gripper_anchor(env, side)
     grey, dark = np.array([0.62, 0.63, 0.66]), np.array([0.22, 0.22, 0.24])
-    palm = o3d.geometry.TriangleMesh.create_cylinder(radius=0.05, height=0.12, resolution=20)
-    palm.rotate(palm.get_rotation_matrix_from_xyz((np.pi / 2.6, 0, 0)), center=(0, 0, 0))
-    palm.translate((x, y - 0.05, z + 0.05))
-    parts = [(palm, grey)]
-    for dx in (-0.03, 0.03):
-        parts.append((_box_mesh((0.015, 0.05, 0.08), (x + dx, y + 0.02, z - 0.02)), dark))
+    parts = []
+    for k in range(3):  # the wrist and palm, stepping back towards the camera
+        seg = o3d.geometry.TriangleMesh.create_cylinder(
+            radius=0.042 + 0.006 * k, height=0.07, resolution=20
+        )
+        seg.rotate(seg.get_rotation_matrix_from_xyz((np.pi / 2.4, 0, 0)), center=(0, 0, 0))
+        seg.translate((x, y - 0.03 - 0.06 * k, z + 0.02 + 0.025 * k))
+        parts.append((seg, grey if k % 2 == 0 else dark))
+    for dx in (-0.028, 0.028):
+        parts.append((_box_mesh((0.016, 0.05, 0.07), (x + dx, y + 0.025, z - 0.02)), dark))
     return parts
 
 

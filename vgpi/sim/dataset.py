@@ -1,0 +1,348 @@
+"""VGPI-Sim's splits: scenes drawn, rendered, detected and annotated, at the paper's sizes.
+
+Every scene is drawn from its own generator seeded by (build seed, split, index), so a build is
+the same whatever the number of worker processes, and one scene can be re-made alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgpi.model import GroundTruthObjects, InstructionTable, Scene
+from vgpi.sim import annotator
+from vgpi.sim.detector import NoiseModel, detect
+from vgpi.sim.render import FLOOR_ID, ROBOT_ID, TABLE_ID, WALL_ID, Rendered, instance_boxes, render
+from vgpi.sim.world import ENVS, EnvSpec, SimObject, sample_layout
+
+MIN_VISIBLE_PIXELS = 40
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """One split: where, how many images and instructions, how many objects, how hard."""
+
+    name: str
+    subset: str
+    env: str
+    images: int
+    instructions: int  # pick instructions (Test-E: each also gets a place instruction)
+    objects: tuple[int, ...]  # object counts drawn uniformly
+    hard: bool = False
+    place: bool = False
+
+
+SPLITS: tuple[SplitSpec, ...] = (
+    SplitSpec("test-h", "test-h", "env1", 60, 212, (9, 10, 11, 12, 13, 14), hard=True),
+    SplitSpec("test-r", "test-r", "env1", 60, 180, (6, 7, 8, 9)),
+    SplitSpec("test-e", "test-e", "env2", 30, 68, (7, 8, 9), place=True),
+    SplitSpec("val-env1", "env1-val", "env1", 40, 140, (6, 8, 10, 12, 14)),
+    SplitSpec("val-env2", "env2-val", "env2", 15, 34, (7, 8, 9), place=True),
+    SplitSpec("train-env1", "env1-train", "env1", 540, 0, (5, 6, 7, 8, 9, 10, 11, 12, 13, 14)),
+    SplitSpec("train-env2", "env2-train", "env2", 135, 0, (5, 6, 7, 8, 9)),
+)
+SPLIT_CODES = {s.name: k for k, s in enumerate(SPLITS)}
+
+
+def _spread(total: int, n: int) -> list[int]:
+    return [total // n + (i < total % n) for i in range(n)]
+
+
+def scaled(spec: SplitSpec, scale: float) -> SplitSpec:
+    """The split with its image and instruction counts multiplied by `scale` (at least one image)."""
+    from dataclasses import replace
+
+    images = max(1, round(spec.images * scale))
+    return replace(
+        spec, images=images, instructions=round(spec.instructions * images / spec.images)
+    )
+
+
+def things_from_truth(
+    camera_pose: np.ndarray, objects: GroundTruthObjects
+) -> list[annotator.Thing]:
+    """What the annotator sees of a scene: each object's box centre on the table, from the camera."""
+    R = np.asarray(camera_pose)[:3, :3]
+    right = R[:2, 0] / np.linalg.norm(R[:2, 0])
+    forward = R[:2, 2] / np.linalg.norm(R[:2, 2])
+    xy = np.asarray(objects.centers, np.float64)[:, :2]
+    return [
+        annotator.Thing(int(i), c, a, float(p @ right), float(p @ forward), float(e[:2].max() / 2))
+        for i, c, a, p, e in zip(
+            objects.instance_ids, objects.categories, objects.attributes, xy, objects.extents
+        )
+    ]
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(
+        ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 6]
+    )
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+@dataclass(frozen=True)
+class SimScene:
+    scene: Scene
+    instructions: list[dict]
+
+
+def make_scene(split: SplitSpec, index: int, seed: int, n_instructions: int) -> SimScene:
+    """Draw, render, detect and (for test/val splits) annotate one scene."""
+    rng = np.random.default_rng([seed, SPLIT_CODES.get(split.name, 99), index])
+    env = ENVS[split.env]
+    n_obj = int(split.objects[int(rng.integers(len(split.objects)))])
+    objects = sample_layout(env, n_obj, rng)
+    rendered: Rendered = render(env, objects, rng)
+    cam = env.camera
+    ids = np.array([o.instance_id for o in objects], np.int64)
+    boxes, pixels = instance_boxes(rendered.instance, ids)
+    keep = pixels >= MIN_VISIBLE_PIXELS
+    part_ids = {"table": TABLE_ID, "wall": WALL_ID, "floor": FLOOR_ID, "robot": ROBOT_ID}
+    pboxes, pcounts = instance_boxes(rendered.instance, np.array(list(part_ids.values())))
+    part_boxes = {k: pboxes[j] for j, k in enumerate(part_ids) if pcounts[j] >= 30}
+    kept = [o for o, k in zip(objects, keep) if k]
+    detections = detect(
+        boxes[keep],
+        [o.category for o in kept],
+        [o.colour for o in kept],
+        pixels[keep],
+        part_boxes,
+        cam.width,
+        cam.height,
+        rng,
+    )
+    gt = GroundTruthObjects(
+        ids[keep].astype(np.int32),
+        tuple(o.category for o in kept),
+        tuple(o.colour for o in kept),
+        boxes[keep],
+        rendered.centers[keep],
+        rendered.extents[keep],
+    )
+    scene = Scene(
+        image_id=f"{split.subset}/{index:04d}",
+        environment=split.env,
+        width=cam.width,
+        height=cam.height,
+        image=_png(rendered.rgb),
+        subset=split.subset,
+        detections=detections,
+        depth=rendered.depth,
+        intrinsics=cam.K,
+        camera_pose=cam.pose,
+        instance_map=np.where(np.isin(rendered.instance, ids[keep]), rendered.instance, 0),
+        objects=gt,
+    )
+    rows = (
+        _annotate(
+            split, env, kept, things_from_truth(cam.pose, gt), boxes[keep], n_instructions, rng
+        )
+        if n_instructions
+        else []
+    )
+    return SimScene(scene, rows)
+
+
+def _annotate(
+    split: SplitSpec,
+    env: EnvSpec,
+    objects: list[SimObject],
+    things: list[annotator.Thing],
+    boxes: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+) -> list[dict]:
+    box_of = {o.instance_id: b for o, b in zip(objects, boxes)}
+    obj_of = {o.instance_id: o for o in objects}
+    order = rng.permutation(len(things))
+    rows: list[dict] = []
+    for j in list(order) + list(rng.permutation(len(things))):  # a second round if needed
+        if len(rows) // (2 if split.place else 1) >= n:
+            break
+        target = things[j]
+        made = annotator.pick_instruction(things, target, rng, hard=split.hard)
+        if made is None:
+            continue
+        if split.place:
+            placed = _place(env, things, obj_of, target, rng)
+            if placed is None:
+                continue
+        text, desc = made
+        rows.append(
+            {
+                "action": "pick",
+                "text": text,
+                "box": box_of[target.instance_id],
+                "template": annotator.to_json(desc),
+                "target": target.instance_id,
+            }
+        )
+        if split.place:
+            rows.append(placed)
+    return rows
+
+
+def _place(env: EnvSpec, things, obj_of, picked, rng: np.random.Generator) -> dict | None:
+    """A place instruction relative to another object, its table region and its image box."""
+    cam = env.camera
+    R = cam.rotation
+    right = R[:2, 0] / np.linalg.norm(R[:2, 0])
+    forward = R[:2, 2] / np.linalg.norm(R[:2, 2])
+    directions = {"left_of": -right, "right_of": right, "behind": forward, "front_of": -forward}
+    x0, x1, y0, y1 = env.area
+    for _ in range(12):
+        ref = things[int(rng.integers(len(things)))]
+        if ref.instance_id == picked.instance_id:
+            continue
+        relation = list(directions)[int(rng.integers(4))]
+        o = obj_of[ref.instance_id]
+        center = np.array(o.position) + directions[relation] * (o.radius + 0.075)
+        half = 0.045
+        if not (x0 - 0.05 < center[0] < x1 + 0.05 and y0 - 0.05 < center[1] < y1 + 0.05):
+            continue
+        blocked = any(
+            np.hypot(*(np.array(p.position) - center)) < p.radius + half + 0.01
+            for p in obj_of.values()
+            if p.instance_id != picked.instance_id
+        )
+        if blocked:
+            continue
+        height = max(o.height, 2 * o.size, 0.05)
+        corners = np.array(
+            [
+                [center[0] + sx * half, center[1] + sy * half, z]
+                for sx in (-1, 1)
+                for sy in (-1, 1)
+                for z in (0.0, height)
+            ]
+        )
+        uv = cam.project(corners) + 0.5  # pixel centres -> continuous box coordinates
+        box = np.array([uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()])
+        if box[0] < 0 or box[1] < 0 or box[2] > cam.width or box[3] > cam.height:
+            continue
+        made = annotator.place_instruction(things, ref, relation, rng)
+        if made is None:
+            continue
+        text, desc = made
+        desc["reference_id"] = ref.instance_id
+        return {
+            "action": "place",
+            "text": text,
+            "box": box.astype(np.float32),
+            "reference_box": None,  # filled from the reference object's box by the caller
+            "reference": ref.instance_id,
+            "preposition": annotator.PLACE_RELATIONS[relation],
+            "template": annotator.to_json(desc),
+            "target": -1,
+            "region": np.array(
+                [center[0] - half, center[1] - half, center[0] + half, center[1] + half], np.float32
+            ),
+        }
+    return None
+
+
+def _job(args: tuple[SplitSpec, int, int, int]) -> SimScene:
+    return make_scene(*args)
+
+
+def _allocate(results: list[SimScene], quota: list[int], unit: int) -> list[SimScene]:
+    """Keep each scene's quota of instructions (`unit` rows each); fill shortfalls from spares in order."""
+    from dataclasses import replace
+
+    take = [min(q, len(r.instructions) // unit) for r, q in zip(results, quota)]
+    missing = sum(quota) - sum(take)
+    for k, r in enumerate(results):
+        if missing <= 0:
+            break
+        extra = min(missing, len(r.instructions) // unit - take[k])
+        take[k] += extra
+        missing -= extra
+    return [replace(r, instructions=r.instructions[: t * unit]) for r, t in zip(results, take)]
+
+
+def build_split_scenes(
+    spec: SplitSpec, seed: int, workers: int = 2
+) -> tuple[list[Scene], InstructionTable]:
+    """All scenes of one split and their annotator instructions (none for train splits)."""
+    from tqdm.auto import tqdm
+
+    per_image = _spread(spec.instructions, spec.images) if spec.instructions else [0] * spec.images
+    # ask each scene for two spare instructions, so a scene that cannot fill its quota is made up for
+    jobs = [
+        (spec, i, seed, per_image[i] + 2 if spec.instructions else 0) for i in range(spec.images)
+    ]
+    if workers > 1 and len(jobs) > 4:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(workers) as pool:
+            results = list(
+                tqdm(
+                    pool.imap(_job, jobs, chunksize=4),
+                    total=len(jobs),
+                    desc=spec.name,
+                    unit="scene",
+                )
+            )
+    else:
+        results = [_job(j) for j in tqdm(jobs, desc=spec.name, unit="scene")]
+    scenes = [r.scene for r in results]
+    results = _allocate(results, per_image, 2 if spec.place else 1)
+    cols: dict[str, list] = {
+        k: []
+        for k in (
+            "uid",
+            "image_id",
+            "action",
+            "text",
+            "box",
+            "reference_box",
+            "preposition",
+            "template",
+            "target_instance",
+            "place_region",
+        )
+    }
+    nan4 = np.full(4, np.nan, np.float32)
+    for r in results:
+        gt = r.scene.objects
+        box_of = dict(zip(gt.instance_ids.tolist(), gt.boxes)) if gt is not None else {}
+        for k, row in enumerate(r.instructions):
+            pair = k // 2 if spec.place else k
+            suffix = f"-{row['action']}" if spec.place else ""
+            cols["uid"].append(f"{r.scene.image_id}/{pair}{suffix}")
+            cols["image_id"].append(r.scene.image_id)
+            cols["action"].append(row["action"])
+            cols["text"].append(row["text"])
+            cols["box"].append(row["box"])
+            cols["reference_box"].append(
+                box_of[row["reference"]] if row["action"] == "place" else nan4
+            )
+            cols["preposition"].append(row.get("preposition", ""))
+            cols["template"].append(row["template"])
+            cols["target_instance"].append(row["target"])
+            cols["place_region"].append(row.get("region", nan4))
+    table = InstructionTable.from_columns(
+        uid=cols["uid"],
+        image_id=cols["image_id"],
+        action=cols["action"],
+        text=cols["text"],
+        box=np.array(cols["box"], np.float32).reshape(-1, 4),
+        reference_box=np.array(cols["reference_box"], np.float32).reshape(-1, 4),
+        preposition=cols["preposition"],
+        generator="sim-annotator",
+        generator_version=ANNOTATOR_VERSION,
+        template=cols["template"],
+        target_instance=np.array(cols["target_instance"], np.int32),
+        place_region=np.array(cols["place_region"], np.float32).reshape(-1, 4),
+    )
+    return scenes, table
+
+
+ANNOTATOR_VERSION = "1.0"
+NOISE = NoiseModel()
