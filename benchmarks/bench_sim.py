@@ -21,13 +21,26 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     out = Path(tempfile.mkdtemp(prefix="vgpi-sim-bench-")) / "vgpi-sim"
-    cmd = [sys.executable, "-m", "vgpi.cli", "build", "--out", str(out), "--seed", str(args.seed), "--scale", str(args.scale)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "vgpi.cli",
+        "build",
+        "--out",
+        str(out),
+        "--seed",
+        str(args.seed),
+        "--scale",
+        str(args.scale),
+    ]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     size_mb = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 1e6
-    print(f"vgpi build (VGPI-Sim, scale {args.scale}): {wall:.1f} s wall, peak RSS {peak_mb:.0f} MB, {size_mb:.0f} MB on disk")
+    print(
+        f"vgpi build (VGPI-Sim, scale {args.scale}): {wall:.1f} s wall, peak RSS {peak_mb:.0f} MB, {size_mb:.0f} MB on disk"
+    )
 
 
 if __name__ == "__main__":

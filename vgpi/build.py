@@ -145,6 +145,34 @@ def read_official_source(source: str | Path, problems: list[Problem] | None = No
     )
 
 
+def generated_train_configs(
+    scenes: list[Scene], existing: dict[str, InstructionTable] | None = None
+) -> tuple[dict[str, InstructionTable], dict[str, str]]:
+    """`train-env1` / `train-env2`: every registered generator run over each environment's train
+    scenes (from their detections), after any instructions the source already had."""
+    from vgpi.generators.preprocess import SceneInput
+    from vgpi.generators.registry import generator_names, get_generator
+
+    existing = existing or {}
+    configs: dict[str, InstructionTable] = {}
+    versions: dict[str, str] = {}
+    for env in ("env1", "env2"):
+        config = f"train-{env}"
+        inputs = [
+            SceneInput(s.image_id, s.width, s.height, s.detections, s.attribute_detections)
+            for s in scenes
+            if s.subset == f"{env}-train" and len(s.detections)
+        ]
+        tables = [existing[config]] if config in existing else []
+        for name in generator_names() if inputs else []:
+            gen = get_generator(name)
+            tables.append(gen.generate(inputs).with_uid_prefix(f"{config}/{name}/"))
+            versions[name] = gen.version
+        if tables:
+            configs[config] = InstructionTable.concat(tables)
+    return configs, versions
+
+
 def card_body(name: str) -> str:
     """The dataset card text (below the YAML header) from the `cards/` templates."""
     from importlib.resources import files

@@ -12,6 +12,7 @@ EXAMPLES = {
     "preview": "vgpi preview vgpi-data/vgpi-sim-1.0.0 --split test-h --out sheet.png",
     "validate": "vgpi validate vgpi-data/vgpi-1.0.0",
     "info": "vgpi info vgpi-data/vgpi-sim-1.0.0 --real ENV1_train_train_pseudo_split0_detection_results.pth",
+    "generate": "vgpi generate --method gvcci --detections ENV1_train_train_pseudo_split0_detection_results.pth --image-size 372x216 --out env1.parquet",
     "export": "vgpi export vgpi-data/vgpi-1.0.0 --config test-h --format ofa --out Test-H.tsv",
 }
 
@@ -25,6 +26,58 @@ def _cmd_build(args: argparse.Namespace) -> int:
         from vgpi.build import DATASET_VERSION, build_official
 
         out = build_official(args.source, args.out, args.version or DATASET_VERSION)
+    print(out)
+    return 0
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(
+            f"vgpi generate: --image-size must look like 372x216, got {text!r}"
+        ) from None
+    return w, h
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from vgpi.formats.instructions_io import write_instructions
+    from vgpi.generators.preprocess import SceneInput
+    from vgpi.generators.registry import get_generator
+
+    gen = get_generator(args.method)
+    if args.data is not None:
+        from vgpi.formats import hf
+
+        scenes = hf.read_scenes(args.data, with_images=False, with_depth=False).values()
+        inputs = [
+            SceneInput(s.image_id, s.width, s.height, s.detections, s.attribute_detections)
+            for s in scenes
+            if (args.subset is None and "train" in s.subset) or s.subset == args.subset
+        ]
+    else:
+        if args.detections is None or args.image_size is None:
+            raise SystemExit(
+                "vgpi generate: give --data FOLDER, or --detections FILE with --image-size WxH"
+            )
+        from vgpi.formats.official import read_attribute_vocab, read_detections
+
+        w, h = _parse_size(args.image_size)
+        dets = read_detections(args.detections)
+        attrs = {}
+        if args.attributes is not None:
+            if args.attribute_vocab is None:
+                raise SystemExit(
+                    "vgpi generate: --attributes needs --attribute-vocab (attributes_vocab.txt)"
+                )
+            attrs = read_detections(args.attributes, read_attribute_vocab(args.attribute_vocab))
+        inputs = [SceneInput(k, w, h, d, attrs.get(k)) for k, d in sorted(dets.items())]
+    table = gen.generate(inputs)
+    out = write_instructions(table, args.out, uid_prefix=f"{gen.name}/")
+    print(
+        f"{len(table)} instructions ({int((table.action == 'pick').sum())} pick) from {len(inputs)} images",
+        file=sys.stderr,
+    )
     print(out)
     return 0
 
@@ -94,6 +147,23 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="VGPI-Sim: the seed of every scene")
     p.add_argument("--scale", type=float, default=1.0, help="VGPI-Sim: multiply every split's size")
     p.set_defaults(func=_cmd_build)
+
+    p = add("generate", "Generate pick and place instructions from detections (GVCCI or PseudoQ).")
+    p.add_argument("--method", default="gvcci", help="a registered generator: gvcci, pseudoq")
+    p.add_argument(
+        "--detections", type=Path, help="a detection .pth (file_name -> [[class, box+score]])"
+    )
+    p.add_argument("--attributes", type=Path, help="the attribute detection .pth, if any")
+    p.add_argument(
+        "--attribute-vocab", type=Path, help="attributes_vocab.txt naming the attribute scores"
+    )
+    p.add_argument("--image-size", help="WxH of the images, e.g. 372x216")
+    p.add_argument("--data", type=Path, help="a built folder: generate from its scenes' detections")
+    p.add_argument("--subset", help="with --data: one subset (default: every train subset)")
+    p.add_argument(
+        "--out", type=Path, required=True, help=".parquet, .jsonl or .pth (official list format)"
+    )
+    p.set_defaults(func=_cmd_generate)
 
     p = add("preview", "Draw a contact sheet of scenes with boxes and instructions (PNG).")
     p.add_argument("path", type=Path)

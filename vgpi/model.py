@@ -229,6 +229,8 @@ class InstructionTable:
     """Many instructions in columns (what builds, generators and scorers pass around in bulk).
 
     `reference_box` rows are NaN for pick instructions. Row i is `table[i]`, an Instruction.
+    `uid` holds strings, or row numbers straight from a generator (hundreds of thousands of rows
+    are made in well under a second; the writers turn numbers into `prefix/n` text).
     """
 
     uid: np.ndarray
@@ -269,12 +271,15 @@ class InstructionTable:
             col = getattr(self, name)
             if isinstance(col, str):
                 col = [col] * n
-            arr = np.asarray(col, dtype=object).reshape(-1)
+            if name == "uid" and isinstance(col, np.ndarray) and col.dtype.kind in "iu":
+                arr = col.reshape(-1)  # row numbers from a generator; writers turn them into text
+            else:
+                arr = np.asarray(col, dtype=object).reshape(-1)
             if len(arr) != n:
                 raise DataError(f"instructions.{name}: expected {n} values, got {len(arr)}")
             object.__setattr__(self, name, arr)
-        bad = np.flatnonzero(~np.isin(self.action, ACTIONS))
-        if len(bad):
+        if not set(self.action.tolist()) <= set(ACTIONS):
+            bad = np.flatnonzero(~np.isin(self.action, ACTIONS))
             raise DataError(
                 f"instruction {self.uid[bad[0]]}: action must be pick or place, got {self.action[bad[0]]!r}"
             )
@@ -287,11 +292,13 @@ class InstructionTable:
     def from_columns(cls, **columns: object) -> InstructionTable:
         """Build from columns; missing text columns default to empty strings (`generator`: human)."""
         n = len(np.asarray(columns["box"]).reshape(-1, 4))
-        defaults: dict[str, object] = {name: [""] * n for name in _TABLE_TEXT_COLUMNS}
-        defaults["generator"] = ["human"] * n
-        defaults["reference_box"] = np.full((n, 4), np.nan, np.float32)
-        defaults.update(columns)
-        return cls(**defaults)  # type: ignore[arg-type]
+        cols = dict(columns)
+        for name in _TABLE_TEXT_COLUMNS:
+            if name not in cols:
+                cols[name] = ["human" if name == "generator" else ""] * n
+        if "reference_box" not in cols:
+            cols["reference_box"] = np.full((n, 4), np.nan, np.float32)
+        return cls(**cols)  # type: ignore[arg-type]
 
     @classmethod
     def from_instructions(cls, rows: list[Instruction]) -> InstructionTable:
@@ -330,7 +337,7 @@ class InstructionTable:
         ref = self.reference_box[i]
         region = self.place_region[i]
         return Instruction(
-            uid=self.uid[i],
+            uid=str(self.uid[i]),
             image_id=self.image_id[i],
             action=self.action[i],
             text=self.text[i],
@@ -342,6 +349,14 @@ class InstructionTable:
             template=self.template[i],
             target_instance=int(self.target_instance[i]),
             place_region=None if np.isnan(region).any() else region,
+        )
+
+    def with_uid_prefix(self, prefix: str) -> InstructionTable:
+        """The same rows with text uids `prefix + uid` (row numbers become `prefix + n`)."""
+        from dataclasses import replace
+
+        return replace(
+            self, uid=np.asarray([prefix + str(u) for u in self.uid.tolist()], dtype=object)
         )
 
     def select(self, index: np.ndarray) -> InstructionTable:

@@ -122,10 +122,29 @@ def _box_array(boxes: np.ndarray) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(flat, 4, mask=pa.array(mask) if mask.any() else None)
 
 
-def instruction_arrow(table: InstructionTable, scenes: dict[str, Scene] | None = None) -> pa.Table:
-    """Arrow table of instructions; with `scenes`, each row also embeds its image (test configs)."""
+def _uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
+    if uid.dtype.kind in "iu":  # row numbers from a generator
+        import pyarrow.compute as pc
+
+        return pc.binary_join_element_wise(prefix, pc.cast(pa.array(uid), pa.string()), "")
+    return pa.array(
+        [prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist(), pa.string()
+    )
+
+
+def instruction_arrow(
+    table: InstructionTable,
+    scenes: dict[str, Scene] | None = None,
+    uid_prefix: str = "",
+    hf_metadata: bool = True,
+) -> pa.Table:
+    """Arrow table of instructions; with `scenes`, each row also embeds its image (test configs).
+
+    Without `hf_metadata` the schema carries no `datasets` features (and `datasets` is not
+    imported): `vgpi generate` stays fast, and `datasets` infers the same features anyway.
+    """
     cols: dict[str, pa.Array] = {
-        "uid": pa.array(table.uid.tolist(), pa.string()),
+        "uid": _uid_array(table.uid, uid_prefix),
         "image_id": pa.array(table.image_id.tolist(), pa.string()),
     }
     if scenes is not None:
@@ -150,8 +169,10 @@ def instruction_arrow(table: InstructionTable, scenes: dict[str, Scene] | None =
             "place_region": _box_array(table.place_region),
         }
     )
-    schema = features("test" if scenes is not None else "train").arrow_schema
-    return pa.table(cols, schema=schema)
+    out = pa.table(cols)
+    if hf_metadata:
+        out = out.cast(features("test" if scenes is not None else "train").arrow_schema)
+    return out
 
 
 def encode_depth_png(depth_m: np.ndarray) -> bytes:

@@ -101,3 +101,23 @@ def _tensors_to_lists(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return type(obj)(_tensors_to_lists(v) for v in obj)
     return obj
+
+
+def save_pth(obj: Any, path: str | Path) -> Path:
+    """Write plain data in torch's legacy `.pth` layout (what `torch.load` and the official
+    scripts read), without importing torch; atomic."""
+    import os
+
+    path = Path(path)
+    buf = io.BytesIO()
+    sys_info = {
+        "protocol_version": 1001,
+        "little_endian": True,
+        "type_sizes": {"short": 2, "int": 4, "long": 4},
+    }
+    for part in (_LEGACY_MAGIC, 1001, sys_info, obj, []):
+        pickle.dump(part, buf, protocol=2)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(buf.getvalue())
+    os.replace(tmp, path)
+    return path

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from vgpi.build import BuildInputs, card_body, default_home, write_dataset
+from vgpi.build import BuildInputs, card_body, default_home, generated_train_configs, write_dataset
 from vgpi.model import InstructionTable
 
 SIM_VERSION = "1.0.0"
@@ -27,13 +27,16 @@ def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) ->
         elif spec.instructions:
             configs[spec.name] = table
     configs["val"] = InstructionTable.concat(val)
+    scenes = sorted(scenes, key=lambda s: s.image_id)
+    train, versions = generated_train_configs(scenes)
+    configs.update(train)
     return BuildInputs(
         name="vgpi-sim",
-        scenes=sorted(scenes, key=lambda s: s.image_id),
+        scenes=scenes,
         configs=configs,
         source_kind="sim",
         source_files={},
-        generators={"sim-annotator": ANNOTATOR_VERSION},
+        generators={"sim-annotator": ANNOTATOR_VERSION, **versions},
         seed=seed,
         card_body=card_body("vgpi-sim"),
     )
