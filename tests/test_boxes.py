@@ -79,3 +79,12 @@ def test_shift_leaves_input_untouched() -> None:
     a = np.array([[0, 0, 1, 1]], np.float32)
     out = shift_boxes(a, 2, -1)
     assert out.tolist() == [[2, -1, 3, 0]] and a.tolist() == [[0, 0, 1, 1]]
+
+
+def test_iou_matches_pycocotools_on_random_boxes() -> None:
+    mask = pytest.importorskip("pycocotools.mask", reason="pycocotools is a dev dependency")
+    rng = np.random.default_rng(2)
+    a, b = random_boxes(rng, 40), random_boxes(rng, 60)
+    xywh = lambda x: np.concatenate([x[:, :2], x[:, 2:] - x[:, :2]], 1)  # noqa: E731
+    expected = mask.iou(xywh(a), xywh(b), [0] * len(b))
+    np.testing.assert_allclose(box_iou(a, b), expected, atol=1e-6)

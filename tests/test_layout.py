@@ -8,7 +8,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LEAVES = {"generators": "vgpi.generators", "eval": "vgpi.eval", "robot_eval": "vgpi.robot_eval"}
 # the only vgpi modules allowed to import the leaf folders: the CLI and the orchestration
-ORCHESTRATION = ("vgpi/cli.py", "vgpi/build.py", "vgpi/lifelong/", "vgpi/reproduce.py")
+ORCHESTRATION = (
+    "vgpi/cli.py",
+    "vgpi/build.py",
+    "vgpi/sim/__init__.py",
+    "vgpi/lifelong/",
+    "vgpi/reproduce.py",
+    "vgpi/evaluation.py",
+    "vgpi/model_loading.py",
+    "vgpi/models/",
+)
 
 
 def imports_of(path: Path) -> set[str]:

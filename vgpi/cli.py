@@ -13,6 +13,9 @@ EXAMPLES = {
     "validate": "vgpi validate vgpi-data/vgpi-1.0.0",
     "info": "vgpi info vgpi-data/vgpi-sim-1.0.0 --real ENV1_train_train_pseudo_split0_detection_results.pth",
     "generate": "vgpi generate --method gvcci --detections ENV1_train_train_pseudo_split0_detection_results.pth --image-size 372x216 --out env1.parquet",
+    "eval": "vgpi eval --model largest-box --data vgpi-data/vgpi-sim-1.0.0 --split test-h,test-r,test-e --out results/largest-box",
+    "analyze": "vgpi analyze size-bias --model largest-box --data vgpi-data/vgpi-sim-1.0.0 --split test-h --out results/size-bias",
+    "table": "vgpi table offline results/*/results.json --format latex --out table2.tex",
     "export": "vgpi export vgpi-data/vgpi-1.0.0 --config test-h --format ofa --out Test-H.tsv",
 }
 
@@ -79,6 +82,75 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     print(out)
+    return 0
+
+
+def _tags(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"vgpi: --tag needs key=value, got {item!r}")
+        out[key] = int(value) if value.isdigit() else value
+    return out
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from vgpi.evaluation import format_results, run_eval
+
+    splits = [s for s in args.split.split(",") if s]
+    if args.predictions is not None:
+        model, meta = None, {"name": args.predictions.name, "kind": "predictions"}
+    elif args.model is not None:
+        from vgpi.model_loading import load_model
+
+        model, meta = load_model(args.model, args.seed)
+    else:
+        raise SystemExit("vgpi eval: give --model M or --predictions FILE.jsonl")
+    meta.update(_tags(args.tag))
+    out = args.out or Path("vgpi-results") / str(meta["name"]).replace("/", "_")
+    results, _ = run_eval(
+        model, meta, args.data, splits, args.scoring, args.seed, out, args.predictions
+    )
+    print(format_results(results))
+    print(Path(out) / "results.json")
+    return 0
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from vgpi.eval.size_bias import plot, write_json
+    from vgpi.evaluation import size_bias_runs
+    from vgpi.model_loading import load_model
+
+    model, _ = load_model(args.model, args.seed)
+    runs = size_bias_runs(model, args.data, [s for s in args.split.split(",") if s])
+    out = Path(args.out)
+    write_json(runs, out / "size_bias.json")
+    for r in runs:
+        d = r.to_dict()
+        print(
+            f"{r.split}: scaled W with instruction {d['with_instruction']['scaled_wasserstein']:.3f}, empty {d['empty_instruction']['scaled_wasserstein']:.3f}"
+        )
+    print(plot(runs, out / "size_bias.png"))
+    return 0
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    from vgpi.eval.tables import load_results, offline_table, online_table
+
+    results = load_results(args.results)
+    if args.kind == "offline":
+        text = offline_table(results, args.format)
+    else:
+        rows = [row for r in results for row in r.get("rows", [])]
+        text = online_table(rows, args.format)
+    if args.out:
+        import os
+
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, args.out)
+    print(text, end="")
     return 0
 
 
@@ -164,6 +236,45 @@ def make_parser() -> argparse.ArgumentParser:
         "--out", type=Path, required=True, help=".parquet, .jsonl or .pth (official list format)"
     )
     p.set_defaults(func=_cmd_generate)
+
+    p = add("eval", "Score a model's boxes on test splits (precision@0.5 with a 95% CI).")
+    p.add_argument(
+        "--model",
+        help="largest-box, random-proposal, lexical, a .pt file, module:object or a plug-in",
+    )
+    p.add_argument(
+        "--predictions", type=Path, help='JSONL of {"uid", "box"} from a model run elsewhere'
+    )
+    p.add_argument("--data", type=Path, required=True, help="a built dataset folder")
+    p.add_argument("--split", default="test-h,test-r,test-e", help="comma-separated configs")
+    p.add_argument("--scoring", default="paper", choices=("paper", "official", "ofa"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--tag",
+        action="append",
+        default=[],
+        help="key=value written into results.json (method, step, backbone)",
+    )
+    p.add_argument("--out", type=Path, help="output folder (default: vgpi-results/MODEL)")
+    p.set_defaults(func=_cmd_eval)
+
+    p = add("analyze", "Size-bias analysis (KDE and scaled Wasserstein of predicted box areas).")
+    p.add_argument("analysis", choices=("size-bias",))
+    p.add_argument("--model", required=True)
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--split", default="test-h,test-r,test-e")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=_cmd_analyze)
+
+    p = add(
+        "table", "Paper-style tables from result files: offline (Table II) or online (Table III)."
+    )
+    p.add_argument("kind", choices=("offline", "online"))
+    p.add_argument("results", type=Path, nargs="+")
+    p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
+    p.add_argument("--out", type=Path)
+    p.set_defaults(func=_cmd_table)
 
     p = add("preview", "Draw a contact sheet of scenes with boxes and instructions (PNG).")
     p.add_argument("path", type=Path)

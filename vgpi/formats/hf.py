@@ -418,9 +418,14 @@ def scenes_from_arrow(table: pa.Table, with_images: bool = True) -> list[Scene]:
 
 
 def read_scenes(
-    folder: str | Path, with_images: bool = True, with_depth: bool = True
+    folder: str | Path,
+    with_images: bool = True,
+    with_depth: bool = True,
+    image_ids: Iterable[str] | None = None,
 ) -> dict[str, Scene]:
-    """Every scene of a built folder by image id."""
+    """Scenes of a built folder by image id (all, or only `image_ids`)."""
+    import pyarrow.compute as pc
+
     folder = Path(folder)
     manifest = read_manifest(folder)
     columns = [
@@ -428,9 +433,12 @@ def read_scenes(
         for c in features("scenes")
         if (with_images or c != "image") and (with_depth or c not in ("depth_png", "instance_png"))
     ]
+    wanted = None if image_ids is None else pa.array(sorted(set(image_ids)), pa.string())
     scenes: dict[str, Scene] = {}
     for split in manifest["configs"][SCENES]:
         table = pq.read_table(folder / shard_path(SCENES, split), columns=columns)
+        if wanted is not None:
+            table = table.filter(pc.is_in(table.column("image_id"), value_set=wanted))
         for s in scenes_from_arrow(table, with_images):
             scenes[s.image_id] = s
     return scenes

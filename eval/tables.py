@@ -1,0 +1,188 @@
+"""Paper-style tables from result files (never from typed numbers): one builder, Markdown or LaTeX.
+
+`offline_table`: the layout of the GVCCI paper's Table II. Rows are backbone x dataset; a Z-S
+column (the backbone's zero-shot result; where a backbone has none, the strongest zero-shot
+baseline on that split, flagged with a dagger); then one column per method and time step with
+the absolute gain over Z-S in parentheses; the best of each method in a row in bold.
+`online_table`: the layout of Table III: a row per pick / place model pair, the four replay
+columns, gains over the zero-shot row in parentheses.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+SPLIT_NAMES = {"test-h": "Test-H", "test-r": "Test-R", "test-e": "Test-E"}
+METHOD_NAMES = {"pseudoq": "PseudoQ", "gvcci": "GVCCI"}
+
+
+def make_table(
+    header: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    fmt: str = "markdown",
+    bold: Iterable[tuple[int, int]] = (),
+    caption: str = "",
+) -> str:
+    """A table as Markdown or LaTeX (booktabs); `bold` lists (row, column) cells to set in bold."""
+    bold = set(bold)
+
+    def cell(r: int, c: int, text: str) -> str:
+        if (r, c) not in bold:
+            return text
+        return f"**{text}**" if fmt == "markdown" else f"\\textbf{{{text}}}"
+
+    body = [[cell(r, c, t) for c, t in enumerate(row)] for r, row in enumerate(rows)]
+    if fmt == "markdown":
+        lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+        lines += ["| " + " | ".join(row) + " |" for row in body]
+        return "\n".join(lines) + (f"\n\n{caption}" if caption else "") + "\n"
+    if fmt == "latex":
+
+        def esc(s: str) -> str:
+            return (
+                s.replace("%", "\\%")
+                .replace("&", "\\&")
+                .replace("_", "\\_")
+                .replace("†", "$^\\dagger$")
+            )
+
+        cols = "l" * 2 + "c" * (len(header) - 2)
+        lines = ["\\begin{table}[t]", "\\centering", f"\\begin{{tabular}}{{{cols}}}", "\\toprule"]
+        lines.append(" & ".join(esc(h) for h in header) + " \\\\")
+        lines.append("\\midrule")
+        lines += [" & ".join(esc(c) for c in row) + " \\\\" for row in body]
+        lines += ["\\bottomrule", "\\end{tabular}"]
+        if caption:
+            lines.append(f"\\caption{{{esc(caption)}}}")
+        lines.append("\\end{table}")
+        return "\n".join(lines) + "\n"
+    raise ValueError(f"unknown table format {fmt!r}")
+
+
+def load_results(paths: Iterable[str | Path]) -> list[dict]:
+    out = []
+    for p in paths:
+        with open(p, encoding="utf-8") as f:
+            out.append(json.load(f))
+    return out
+
+
+def _pick_precision(result: dict, split: str) -> float | None:
+    entry = result.get("splits", {}).get(split, {}).get("pick")
+    return None if entry is None else float(entry["precision@0.5"])
+
+
+def offline_table(results: list[dict], fmt: str = "markdown") -> str:
+    """Table II from eval result files (their `model` tags: backbone, method, step)."""
+    tagged = [
+        (
+            r["model"].get("backbone", r["model"]["name"]),
+            r["model"].get("method", "zero-shot"),
+            r["model"].get("step"),
+            r,
+        )
+        for r in results
+    ]
+    backbones = list(dict.fromkeys(b for b, m, _, _ in tagged if m != "zero-shot")) + list(
+        dict.fromkeys(
+            b
+            for b, m, _, _ in tagged
+            if m == "zero-shot" and b not in {x for x, mm, _, _ in tagged if mm != "zero-shot"}
+        )
+    )
+    columns = sorted(
+        {(m, int(s)) for _, m, s, _ in tagged if m != "zero-shot" and s is not None},
+        key=lambda x: (list(METHOD_NAMES).index(x[0]) if x[0] in METHOD_NAMES else 9, x[1]),
+    )
+    splits = [s for s in SPLIT_NAMES if any(_pick_precision(r, s) is not None for *_, r in tagged)]
+    header = ["Backbone", "Dataset", "Z-S", *[f"{METHOD_NAMES.get(m, m)} {s}" for m, s in columns]]
+    rows, bold = [], []
+    dagger = False
+    for b in backbones:
+        for split in splits:
+            zs_own = [
+                _pick_precision(r, split) for bb, m, _, r in tagged if bb == b and m == "zero-shot"
+            ]
+            zs_own = [v for v in zs_own if v is not None]
+            if zs_own:
+                zs, mark = zs_own[0], ""
+            else:
+                candidates = [
+                    v
+                    for _, m, _, r in tagged
+                    if m == "zero-shot" and (v := _pick_precision(r, split)) is not None
+                ]
+                zs, mark = (max(candidates), "†") if candidates else (None, "")
+                dagger |= bool(mark)
+            row = [b, SPLIT_NAMES[split], "-" if zs is None else f"{100 * zs:.1f}{mark}"]
+            values: list[float | None] = []
+            for m, s in columns:
+                v = next(
+                    (
+                        _pick_precision(r, split)
+                        for bb, mm, ss, r in tagged
+                        if bb == b and mm == m and ss is not None and int(ss) == s
+                    ),
+                    None,
+                )
+                values.append(v)
+                if v is None:
+                    row.append("-")
+                else:
+                    gain = "" if zs is None else f" ({100 * (v - zs):+.1f})"
+                    row.append(f"{100 * v:.1f}{gain}")
+            if not any(v is not None for v in values) and zs is None:
+                continue
+            for m in dict.fromkeys(mm for mm, _ in columns):
+                idx = [k for k, (mm, _) in enumerate(columns) if mm == m and values[k] is not None]
+                if idx:
+                    best = max(idx, key=lambda k: values[k])  # type: ignore[arg-type, return-value]
+                    bold.append((len(rows), 3 + best))
+            rows.append(row)
+    caption = "precision@0.5 (%), pick instructions; gains over Z-S in parentheses; best per method in bold."
+    if dagger:
+        caption += " † no zero-shot run of this backbone: Z-S is the strongest zero-shot baseline on the split."
+    return make_table(header, rows, fmt, bold, caption)
+
+
+ONLINE_COLUMNS = (
+    ("pick_inference", "Pick inference"),
+    ("pick_manipulation", "Pick manipulation"),
+    ("place_inference", "Place inference"),
+    ("pick_and_place", "Pick & Place"),
+)
+
+
+def online_table(rows_in: list[dict], fmt: str = "markdown") -> str:
+    """Table III from replay result rows (`pick_model`, `place_model`, the four rates, `zero_shot`)."""
+    base = next((r for r in rows_in if r.get("zero_shot")), rows_in[0] if rows_in else None)
+    header = ["Pick model", "Place model", *[name for _, name in ONLINE_COLUMNS]]
+    rows = []
+    for r in rows_in:
+        row = [str(r["pick_model"]), str(r["place_model"])]
+        for key, _ in ONLINE_COLUMNS:
+            v = r.get(key)
+            if v is None:
+                row.append("-")
+                continue
+            gain = (
+                ""
+                if r is base or base is None or base.get(key) is None
+                else f" ({100 * (v - base[key]):+.1f})"
+            )
+            row.append(f"{100 * v:.1f}{gain}")
+        rows.append(row)
+    best = []
+    for c, (key, _) in enumerate(ONLINE_COLUMNS):
+        vals = [(r.get(key), i) for i, r in enumerate(rows_in) if r.get(key) is not None]
+        if vals:
+            best.append((max(vals)[1], 2 + c))
+    return make_table(
+        header,
+        rows,
+        fmt,
+        best,
+        "success rates (%) over Test-E episodes; gains over the zero-shot row in parentheses; best in bold.",
+    )
