@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 DATA ?= vgpi-data
 
-.PHONY: setup run test test-all lint format bench
+.PHONY: setup run reproduce test test-all lint format bench
 
 setup:
 	@bash scripts/setup.sh
@@ -12,6 +12,10 @@ run: setup
 	$(BIN)/vgpi build --out $(DATA)/vgpi-sim
 	$(BIN)/vgpi validate $(DATA)/vgpi-sim
 	$(BIN)/vgpi info $(DATA)/vgpi-sim
+	$(BIN)/vgpi reproduce --quick --data $(DATA)/vgpi-sim --out vgpi-reproduce-quick
+
+reproduce: setup
+	$(BIN)/vgpi reproduce --data $(DATA)/vgpi-sim --out vgpi-reproduce
 
 test: setup
 	$(BIN)/ruff check .
@@ -31,3 +35,5 @@ format: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_build.py
 	$(BIN)/python benchmarks/bench_sim.py
+	$(BIN)/python benchmarks/bench_generate.py
+	$(BIN)/python benchmarks/bench_eval.py

@@ -121,9 +121,13 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
             for m, s in columns:
                 v = next(
                     (
-                        _pick_precision(r, split)
+                        p
                         for bb, mm, ss, r in tagged
-                        if bb == b and mm == m and ss is not None and int(ss) == s
+                        if bb == b
+                        and mm == m
+                        and ss is not None
+                        and int(ss) == s
+                        and (p := _pick_precision(r, split)) is not None
                     ),
                     None,
                 )

@@ -42,16 +42,15 @@ def test_run_holds_at_most_m_and_ages_follow_eq1(gamma: float) -> None:
     M = 12
     buf = VolatileBuffer(M, gamma, seed=0)
     ages: list[int] = []
-    for t in range(540):
+    for t in range(3000):
         buf.step(f"img{t}", _empty())
         assert len(buf) <= M
         if t >= 2 * M:
             ages += buf.ages().tolist()
-    # an image survives to age a with probability prod_{k=1..a} (1 - p(k)); in steady state the
-    # share of held images of age a is proportional to that survival
+    # an image is still held at age a with probability 1 - p_forget(a): in steady state the share
+    # of held images of age a is proportional to that
     a = np.arange(M + 1)
-    p = p_forget(-a, 0, gamma, M)
-    survival = np.cumprod(1 - p)  # survival[0] = 1 (p = 0 at arrival)
+    survival = 1 - p_forget(-a, 0, gamma, M)
     expected = survival / survival.sum()
     observed = np.bincount(ages, minlength=M + 1) / len(ages)
     np.testing.assert_allclose(observed, expected, atol=0.02)

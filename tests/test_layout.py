@@ -17,6 +17,7 @@ ORCHESTRATION = (
     "vgpi/evaluation.py",
     "vgpi/model_loading.py",
     "vgpi/models/",
+    "vgpi/replay_run.py",
 )
 
 

@@ -16,6 +16,9 @@ EXAMPLES = {
     "eval": "vgpi eval --model largest-box --data vgpi-data/vgpi-sim-1.0.0 --split test-h,test-r,test-e --out results/largest-box",
     "analyze": "vgpi analyze size-bias --model largest-box --data vgpi-data/vgpi-sim-1.0.0 --split test-h --out results/size-bias",
     "table": "vgpi table offline results/*/results.json --format latex --out table2.tex",
+    "train": "vgpi train --env env1 --method gvcci --data vgpi-data/vgpi-sim-1.0.0 --out runs/gvcci-env1",
+    "reproduce": "vgpi reproduce --quick --out vgpi-reproduce",
+    "replay": "vgpi replay --pick-model get.pt --place-model set.pt --data vgpi-data/vgpi-sim-1.0.0 --split test-e --out replay",
     "export": "vgpi export vgpi-data/vgpi-1.0.0 --config test-h --format ofa --out Test-H.tsv",
 }
 
@@ -154,6 +157,68 @@ def _cmd_table(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from vgpi.lifelong.loop import LoopConfig, run_loop
+
+    cfg = LoopConfig(
+        env=args.env,
+        method=args.method,
+        steps=tuple(int(s) for s in args.steps.split(",")),
+        seed=args.seed,
+    )
+    cfg = replace(
+        cfg,
+        **{
+            k: v
+            for k, v in (
+                ("per_image", args.per_image),
+                ("buffer_images", args.buffer),
+                ("gamma", args.gamma),
+            )
+            if v is not None
+        },
+    )
+    records, _, _ = run_loop(args.data, args.out, cfg)
+    for r in records:
+        res = json.loads(Path(r.results).read_text())["splits"]
+        scores = ", ".join(f"{k} {100 * v['pick']['precision@0.5']:.1f}" for k, v in res.items())
+        print(
+            f"step {r.step}: buffer {r.buffer_images} images, GET loss {r.get['loss']:.3f}, {scores}"
+        )
+    print(Path(args.out) / "loop.json")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from vgpi.reproduce import reproduce
+
+    summary = reproduce(
+        args.out, args.quick, args.seed, args.data, log=lambda m: print(m, file=sys.stderr)
+    )
+    table = Path(summary["written"]["table2_md"]).read_text()
+    print(table)
+    for key, path in summary["written"].items():
+        print(f"{key:<16} {path}")
+    print(f"done in {summary['seconds']:.0f} s")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from vgpi.eval.tables import online_table
+    from vgpi.replay_run import run_replay
+    from vgpi.robot_eval.replay import ReplayConfig
+
+    config = ReplayConfig(table_mode=args.table_mode, cluster=args.cluster, seed=args.seed)
+    summary = run_replay(
+        [(args.pick_model, args.place_model)], args.data, args.split, args.out, config
+    )
+    print(online_table(summary["rows"]))
+    print(Path(args.out) / "results.json")
+    return 0
+
+
 def _cmd_preview(args: argparse.Namespace) -> int:
     from vgpi.preview import contact_sheet, write_png
 
@@ -275,6 +340,61 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
     p.add_argument("--out", type=Path)
     p.set_defaults(func=_cmd_table)
+
+    p = add(
+        "train", "Run the lifelong loop: buffer, GET and SET updated at each time step, scored."
+    )
+    p.add_argument("--env", choices=("env1", "env2"), default="env1")
+    p.add_argument(
+        "--method", default="gvcci", help="the generator whose instructions train the models"
+    )
+    p.add_argument("--steps", default="8,33,135,540")
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--per-image", type=int, help="GET instructions per image and epoch")
+    p.add_argument("--buffer", type=int, help="M: the most images the buffer holds")
+    p.add_argument("--gamma", type=float, help="gamma of the forgetting probability")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_train)
+
+    p = add(
+        "reproduce",
+        "The main job: baselines, PseudoQ and GVCCI loops in both environments, tables, figures.",
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="fewer instructions per image and epoch (minutes)"
+    )
+    p.add_argument("--out", type=Path, default=Path("vgpi-reproduce"))
+    p.add_argument(
+        "--data", type=Path, help="a built VGPI-Sim folder (default: build it if missing)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = add(
+        "replay",
+        "Offline pick-and-place on point clouds (Table III): pick / place inference and success.",
+    )
+    p.add_argument("--pick-model", required=True)
+    p.add_argument(
+        "--place-model",
+        default="rule",
+        help="a SET model, or `rule` (reference box shifted by the preposition)",
+    )
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--split", default="test-e")
+    p.add_argument(
+        "--table-mode",
+        choices=("scene", "box"),
+        default="scene",
+        help="table removal: one fit per scene, or per box",
+    )
+    p.add_argument(
+        "--cluster", action="store_true", help="keep the largest DBSCAN cluster before averaging"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("vgpi-replay"))
+    p.set_defaults(func=_cmd_replay)
 
     p = add("preview", "Draw a contact sheet of scenes with boxes and instructions (PNG).")
     p.add_argument("path", type=Path)

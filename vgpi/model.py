@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -350,6 +351,14 @@ class InstructionTable:
             target_instance=int(self.target_instance[i]),
             place_region=None if np.isnan(region).any() else region,
         )
+
+    def rows_by_image(self) -> dict[str, np.ndarray]:
+        """Row indices of each image id."""
+        ids = self.image_id.astype(str)
+        order = np.argsort(ids, kind="stable")
+        s = ids[order]
+        bounds = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True])
+        return {str(s[a]): order[a:b] for a, b in itertools.pairwise(bounds)}
 
     def with_uid_prefix(self, prefix: str) -> InstructionTable:
         """The same rows with text uids `prefix + uid` (row numbers become `prefix + n`)."""

@@ -1,12 +1,15 @@
 """The probabilistic volatile buffer of GVCCI (eq. 1): old images are forgotten at random.
 
-An image that arrived at step tau is forgotten at step t with probability
+An image that arrived at step tau has been forgotten by step t with probability
 
     p_forget(tau, t) = min((exp(-gamma (tau - t)) - 1) / (exp(gamma M) - 1), 1)
 
 so it is never forgotten on arrival (tau = t), always once it is M steps old, and in between
-with a probability that grows with its age (linearly as gamma -> 0, ever later as gamma grows).
-With one image a step the buffer never holds more than M images.
+with a probability that grows with its age (linearly as gamma -> 0; as gamma grows the buffer
+keeps images longer and then drops them, first in first out). p_forget is read as the
+probability of being gone by step t, not a fresh coin every step (which would forget far sooner
+than eq. (1) says): each image draws u ~ U(0, 1) on arrival and is dropped at the first step
+where p_forget(tau, t) > u. With one image a step the buffer never holds more than M images.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class VolatileBuffer:
     seed: int = 0
     t: int = -1
     arrived: dict[str, int] = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
     instructions: dict[str, InstructionTable] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -53,12 +57,12 @@ class VolatileBuffer:
             p = p_forget(
                 np.array([self.arrived[i] for i in ids]), self.t, self.gamma, self.max_images
             )
-            drop = self._rng.random(len(ids)) < p
+            drop = p > np.array([self.thresholds[i] for i in ids])
             forgotten = [i for i, d in zip(ids, drop) if d]
             for i in forgotten:
-                del self.arrived[i]
-                del self.instructions[i]
+                del self.arrived[i], self.thresholds[i], self.instructions[i]
         self.arrived[image_id] = self.t
+        self.thresholds[image_id] = float(self._rng.random())
         self.instructions[image_id] = instructions
         return forgotten
 

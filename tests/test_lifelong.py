@@ -1,0 +1,111 @@
+"""Reference GET / SET models, checkpoints and the lifelong loop, on a small VGPI-Sim build."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vgpi.cli import main
+from vgpi.lifelong.loop import LoopConfig, run_loop
+
+TINY = LoopConfig(env="env1", method="gvcci", steps=(3, 8), per_image=8, place_per_image=4, seed=0)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(sim_built: Path, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("loop")
+    records, get, set_ = run_loop(sim_built, out, TINY, progress=False)
+    return out, records, get, set_
+
+
+def test_loop_writes_checkpoints_and_results_per_step(tiny_run) -> None:
+    out, records, _, _ = tiny_run
+    assert [r.step for r in records] == [3, 8]
+    for r in records:
+        assert (out / f"get_step{r.step}.pt").is_file() and (out / f"set_step{r.step}.pt").is_file()
+        res = json.loads(Path(r.results).read_text())
+        assert set(res["splits"]) == {"test-h", "test-r"} and res["model"]["step"] == r.step
+        assert r.get["samples"] > 0 and r.buffer_images <= TINY.buffer_images
+    assert json.loads((out / "loop.json").read_text())[0]["step"] == 3
+
+
+def test_checkpoint_loads_with_weights_only_and_predicts_the_same(
+    tiny_run, sim_built: Path, tmp_path: Path
+) -> None:
+    from vgpi.formats import hf
+    from vgpi.model_loading import load_model
+
+    out, _, get, _ = tiny_run
+    ckpt = torch.load(out / "get_step8.pt", weights_only=True)
+    assert ckpt["architecture"] == "vgpi-proposal-transformer-v1" and ckpt["vocabulary"][:2] == [
+        "<pad>",
+        "<unk>",
+    ]
+    assert (
+        ckpt["dataset_fingerprint"] == hf.read_manifest(sim_built)["fingerprint"]
+        and ckpt["tags"]["step"] == 8
+    )
+    model, meta = load_model(str(out / "get_step8.pt"))
+    assert meta["kind"] == "checkpoint" and meta["method"] == "gvcci"
+    scene = next(
+        iter(hf.read_scenes(sim_built, with_depth=False, image_ids=["test-h/0000"]).values())
+    )
+    texts = ["pick the red cup", "could you bring me the second ball from the left"]
+    np.testing.assert_allclose(model.predict(scene, texts), get.predict(scene, texts), atol=1e-5)
+    assert (
+        main(
+            [
+                "eval",
+                "--model",
+                str(out / "get_step8.pt"),
+                "--data",
+                str(sim_built),
+                "--split",
+                "test-r",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+
+
+def test_set_predicts_boxes_inside_the_image(tiny_run, sim_built: Path) -> None:
+    from vgpi.formats import hf
+
+    _, _, _, set_ = tiny_run
+    scene = next(
+        iter(hf.read_scenes(sim_built, with_depth=False, image_ids=["test-e/0000"]).values())
+    )
+    boxes = set_.predict(
+        scene, ["put it in front of the red cup", "place it to the left of the bowl"]
+    )
+    assert boxes.shape == (2, 4)
+    assert (
+        (boxes[:, 0] >= 0).all()
+        and (boxes[:, 2] <= scene.width).all()
+        and (boxes[:, 0] <= boxes[:, 2]).all()
+    )
+
+
+def test_same_seed_same_numbers(tiny_run, sim_built: Path, tmp_path: Path) -> None:
+    _, records, _, _ = tiny_run
+    again, _, _ = run_loop(sim_built, tmp_path, TINY, progress=False)
+    for a, b in zip(records, again):
+        assert (
+            json.loads(Path(a.results).read_text())["splits"]
+            == json.loads(Path(b.results).read_text())["splits"]
+        )
+        assert a.get["loss"] == pytest.approx(b.get["loss"])
+
+
+def test_unknown_method_is_an_error(sim_built: Path, tmp_path: Path) -> None:
+    from vgpi.errors import VgpiError
+
+    with pytest.raises(VgpiError, match="no rows from generator 'nope'"):
+        run_loop(sim_built, tmp_path, replace(TINY, method="nope"), progress=False)

@@ -1,0 +1,165 @@
+"""The lifelong loop: images arrive in order, their generated instructions go through the
+probabilistic volatile buffer, and at chosen time steps GET and SET are trained one epoch on
+what the buffer holds, on top of the previous step's models; each step is checkpointed and scored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vgpi.errors import VgpiError
+from vgpi.formats import hf
+from vgpi.lifelong.buffer import VolatileBuffer
+
+DEFAULT_STEPS = (8, 33, 135, 540)
+TEST_SPLITS = {"env1": ("test-h", "test-r"), "env2": ("test-e",)}
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Everything that defines a lifelong run (written into each step's results)."""
+
+    env: str = "env1"
+    method: str = "gvcci"
+    steps: tuple[int, ...] = DEFAULT_STEPS
+    buffer_images: int = 400  # M of eq. (1)
+    gamma: float = 0.05
+    per_image: int = 96  # GET instructions drawn per image and epoch
+    place_per_image: int = 32  # SET instructions drawn per image and epoch
+    train_set: bool = True
+    seed: int = 0
+    eval_splits: tuple[str, ...] = ()
+    threads: int = 2
+
+
+@dataclass
+class StepRecord:
+    step: int
+    buffer_images: int
+    get: dict
+    set: dict | None
+    results: str | None
+    seconds: float
+    extra: dict = field(default_factory=dict)
+
+
+def _save(obj: dict, path: Path) -> None:
+    import torch
+
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def run_loop(
+    data: str | Path,
+    out: str | Path,
+    config: LoopConfig,
+    init_get=None,
+    init_set=None,
+    progress: bool = True,
+):
+    """Run the loop on one environment's train scenes; write get_step{t}.pt / set_step{t}.pt and
+    eval_step{t}/results.json (GET on the environment's test splits) into `out`.
+
+    Returns the step records and the final GET and SET models (`init_get` / `init_set` continue
+    earlier models, e.g. ENV1's when the robot moves to ENV2)."""
+    import torch
+    from tqdm.auto import tqdm
+
+    from vgpi.evaluation import run_eval
+    from vgpi.models.get import Grounder, ModelConfig, build_vocabulary
+    from vgpi.models.train import TrainConfig, train_epoch
+
+    torch.set_num_threads(config.threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = hf.read_manifest(data)
+    config_name = f"train-{config.env}"
+    if config_name not in manifest["configs"]:
+        raise VgpiError(f"{data}: no {config_name} config (build the dataset with generators)")
+    table = hf.read_instructions(data, config_name)
+    table = table.select(table.generator == config.method)
+    if len(table) == 0:
+        raise VgpiError(f"{data}: {config_name} has no rows from generator {config.method!r}")
+    scenes = hf.read_scenes(data, with_depth=False, image_ids=set(table.image_id.tolist()))
+    order = sorted(s for s in scenes if scenes[s].subset == f"{config.env}-train")  # arrival order
+    steps = sorted({min(s, len(order)) for s in config.steps})
+    rows_of = table.rows_by_image()
+    get = init_get or Grounder(
+        build_vocabulary(table.text.tolist()), ModelConfig(role="pick"), config.seed
+    )
+    set_ = init_set or (
+        Grounder(get.vocabulary, ModelConfig(role="place"), config.seed + 1)
+        if config.train_set
+        else None
+    )
+    buffer = VolatileBuffer(config.buffer_images, config.gamma, config.seed)
+    tags = {"backbone": "GET (vgpi)", "method": config.method, "env": config.env}
+    records: list[StepRecord] = []
+    eval_splits = list(config.eval_splits or TEST_SPLITS[config.env])
+    bar = tqdm(
+        total=len(order), desc=f"{config.method} {config.env}", unit="image", disable=not progress
+    )
+    for t, image_id in enumerate(order, start=1):
+        buffer.step(image_id, table.select(rows_of.get(image_id, np.zeros(0, np.int64))))
+        bar.update(1)
+        if t not in steps:
+            continue
+        t0 = time.perf_counter()
+        held = buffer.training_set()
+        get_stats = train_epoch(
+            get, held, scenes, TrainConfig(per_image=config.per_image, seed=config.seed), step=t
+        )
+        set_stats = None
+        if set_ is not None:
+            set_stats = train_epoch(
+                set_,
+                held,
+                scenes,
+                TrainConfig(per_image=config.place_per_image, seed=config.seed + 1),
+                step=t,
+            )
+        meta = {
+            "dataset_fingerprint": manifest["fingerprint"],
+            "seed": config.seed,
+            "tags": {**tags, "step": t},
+            "loop": asdict(config),
+        }
+        _save(get.checkpoint(**meta), out / f"get_step{t}.pt")
+        if set_ is not None:
+            _save(
+                set_.checkpoint(**{**meta, "tags": {**tags, "step": t, "role": "place"}}),
+                out / f"set_step{t}.pt",
+            )
+        res_dir = out / f"eval_step{t}"
+        results, _ = run_eval(
+            get,
+            {"name": f"get_step{t}.pt", "kind": "checkpoint", **tags, "step": t},
+            data,
+            eval_splits,
+            progress=False,
+            out=res_dir,
+        )
+        records.append(
+            StepRecord(
+                t,
+                len(buffer),
+                get_stats,
+                set_stats,
+                str(res_dir / "results.json"),
+                time.perf_counter() - t0,
+            )
+        )
+        bar.set_postfix(
+            {s: f"{100 * e['pick']['precision@0.5']:.1f}" for s, e in results.splits.items()}
+        )
+    bar.close()
+    (out / "loop.json").write_text(json.dumps([asdict(r) for r in records], indent=2) + "\n")
+    return records, get, set_

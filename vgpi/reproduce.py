@@ -1,0 +1,154 @@
+"""`vgpi reproduce`: the paper's offline study on VGPI-Sim, end to end, from one command.
+
+Builds VGPI-Sim if it is missing; scores the zero-shot baselines; runs the PseudoQ and GVCCI
+lifelong loops in both environments (GET scored on the environment's test splits at every
+step); carries GVCCI's ENV1 model into ENV2 (the cross-environment row); writes Table II
+(Markdown and LaTeX), a cross-environment table, the size-bias figure and JSON; and says where
+everything went. `--quick` runs the same pipeline with fewer instructions per image and epoch.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from vgpi.lifelong.loop import DEFAULT_STEPS, LoopConfig, run_loop
+
+BASELINES = ("random-proposal", "largest-box", "lexical")
+METHODS = ("pseudoq", "gvcci")
+ENVS = ("env1", "env2")
+
+
+def loop_settings(quick: bool, seed: int) -> LoopConfig:
+    """The loop settings of a full or a quick run. GET's instructions per image and epoch (96)
+    were chosen on the val split (96: 37.4, 160: 33.9 precision@0.5 at step 540, GVCCI, ENV1)."""
+    base = LoopConfig(seed=seed, steps=DEFAULT_STEPS)
+    if quick:
+        return replace(base, per_image=24, place_per_image=8)
+    return replace(base, per_image=96, place_per_image=48)
+
+
+def _write(path: Path, text: str) -> Path:
+    import os
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def reproduce(
+    out: str | Path = "vgpi-reproduce",
+    quick: bool = False,
+    seed: int = 0,
+    data: str | Path | None = None,
+    log=print,
+) -> dict:
+    """Run everything; return the paths of what was written."""
+    from vgpi.build import default_home
+    from vgpi.eval.size_bias import plot, write_json
+    from vgpi.eval.tables import load_results, make_table, offline_table
+    from vgpi.evaluation import run_eval, size_bias_runs
+    from vgpi.model_loading import load_model
+    from vgpi.sim import SIM_VERSION, build_sim
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    data = Path(data) if data is not None else default_home() / f"vgpi-sim-{SIM_VERSION}"
+    if not (data / "manifest.json").is_file():
+        log(f"building VGPI-Sim into {data} ...")
+        build_sim(data, seed=seed)
+    written: dict[str, str] = {"data": str(data)}
+    result_files: list[Path] = []
+    for name in BASELINES:
+        model, meta = load_model(name, seed)
+        run_eval(
+            model,
+            meta,
+            data,
+            ["test-h", "test-r", "test-e"],
+            seed=seed,
+            out=out / "zero-shot" / name,
+            progress=False,
+        )
+        result_files.append(out / "zero-shot" / name / "results.json")
+    log(f"zero-shot baselines scored ({time.perf_counter() - t0:.0f} s)")
+    settings = loop_settings(quick, seed)
+    finals = {}
+    for env in ENVS:
+        for method in METHODS:
+            cfg = replace(settings, env=env, method=method)
+            records, get, set_ = run_loop(data, out / f"{method}-{env}", cfg)
+            result_files += [Path(r.results) for r in records if r.results]
+            finals[(method, env)] = (get, set_, records)
+            last = records[-1]
+            log(
+                f"{method} {env}: {len(records)} steps, last step {last.step} ({time.perf_counter() - t0:.0f} s)"
+            )
+    # cross-environment: GVCCI's ENV1 model on Test-E, then carried on through the ENV2 steps
+    get1, set1, _ = finals[("gvcci", "env1")]
+    before, _ = run_eval(
+        get1,
+        {"name": "get env1", "backbone": "GET (vgpi)", "method": "gvcci", "env": "env1"},
+        data,
+        ["test-e"],
+        seed=seed,
+        progress=False,
+        out=out / "cross-env" / "before",
+    )
+    cross = replace(settings, env="env2", method="gvcci")
+    rec_cross, _, _ = run_loop(
+        data, out / "cross-env" / "env1-to-env2", cross, init_get=get1, init_set=set1
+    )
+    rows = [
+        [
+            "ENV1 model, before ENV2",
+            "-",
+            f"{100 * before.splits['test-e']['pick']['precision@0.5']:.1f}",
+        ]
+    ]
+    own = {
+        r.step: json.loads(Path(r.results).read_text())["splits"]["test-e"]["pick"]["precision@0.5"]
+        for r in finals[("gvcci", "env2")][2]
+    }
+    for r in rec_cross:
+        p = json.loads(Path(r.results).read_text())["splits"]["test-e"]["pick"]["precision@0.5"]
+        rows.append(
+            [
+                f"ENV1 model + ENV2 step {r.step}",
+                f"{100 * own.get(r.step, float('nan')):.1f}",
+                f"{100 * p:.1f}",
+            ]
+        )
+    cross_md = make_table(
+        ["GET", "ENV2 only (from scratch)", "ENV1 -> ENV2"],
+        rows,
+        caption="Test-E precision@0.5 (%), pick; GVCCI instructions.",
+    )
+    written["cross_env"] = str(_write(out / "tables" / "cross_env.md", cross_md))
+    log(f"cross-environment row done ({time.perf_counter() - t0:.0f} s)")
+    results = load_results(result_files)
+    written["table2_md"] = str(
+        _write(out / "tables" / "table2.md", offline_table(results, "markdown"))
+    )
+    written["table2_tex"] = str(
+        _write(out / "tables" / "table2.tex", offline_table(results, "latex"))
+    )
+    largest, _ = load_model("largest-box", seed)
+    runs = size_bias_runs(get1, data, ["test-h", "test-r"]) + size_bias_runs(
+        largest, data, ["test-h"]
+    )
+    written["size_bias_json"] = str(write_json(runs, out / "size-bias" / "size_bias.json"))
+    written["size_bias_png"] = str(plot(runs, out / "size-bias" / "size_bias.png"))
+    summary = {
+        "seconds": round(time.perf_counter() - t0, 1),
+        "quick": quick,
+        "seed": seed,
+        "settings": settings.__dict__ | {"steps": list(settings.steps)},
+        "written": written,
+    }
+    _write(out / "reproduce.json", json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
