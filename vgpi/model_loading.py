@@ -3,7 +3,6 @@ checkpoint, a `module:object` entry point, or a plug-in of the entry-point group
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import io
 from importlib.metadata import entry_points
@@ -13,6 +12,7 @@ import numpy as np
 
 from vgpi.errors import UnknownNameError, VgpiError
 from vgpi.eval.baselines import BASELINES, GroundingModel
+from vgpi.formats.hf import sha256_file
 from vgpi.model import Scene
 
 PLUGIN_GROUP = "vgpi.models"
@@ -40,14 +40,6 @@ class TorchScriptModel:
         return out.detach().cpu().numpy().astype(np.float32)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _plugins() -> dict:
     return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
 
@@ -71,7 +63,7 @@ def load_model(spec: str, seed: int = 0) -> tuple[GroundingModel, dict]:
     if path.is_file():
         import zipfile
 
-        digest = _sha256(path)
+        digest = sha256_file(path)
         if zipfile.is_zipfile(path):
             with zipfile.ZipFile(path) as zf:
                 scripted = any(n.endswith("constants.pkl") for n in zf.namelist())

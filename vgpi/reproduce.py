@@ -143,6 +143,28 @@ def reproduce(
     )
     written["size_bias_json"] = str(write_json(runs, out / "size-bias" / "size_bias.json"))
     written["size_bias_png"] = str(plot(runs, out / "size-bias" / "size_bias.png"))
+    from vgpi.eval.tables import online_table
+    from vgpi.replay_run import run_replay
+
+    pairs = []
+    for method in METHODS:
+        run = out / f"{method}-env2"
+        last = max(r.step for r in finals[(method, "env2")][2])
+        get_pt, set_pt = str(run / f"get_step{last}.pt"), str(run / f"set_step{last}.pt")
+        pairs += [(get_pt, "rule"), (get_pt, set_pt)]
+    replayed = run_replay(pairs, data, "test-e", out / "replay")
+    for row, (pick, place) in zip(replayed["rows"][1:], pairs):
+        row["pick_model"] = f"GET {Path(pick).parent.name} ({Path(pick).stem})"
+        row["place_model"] = (
+            "rule" if place == "rule" else f"SET {Path(place).parent.name} ({Path(place).stem})"
+        )
+    written["table3_md"] = str(
+        _write(out / "tables" / "table3.md", online_table(replayed["rows"], "markdown"))
+    )
+    written["table3_tex"] = str(
+        _write(out / "tables" / "table3.tex", online_table(replayed["rows"], "latex"))
+    )
+    log(f"robot replay done ({time.perf_counter() - t0:.0f} s)")
     summary = {
         "seconds": round(time.perf_counter() - t0, 1),
         "quick": quick,
