@@ -108,6 +108,28 @@ def ray_plane(pixel: tuple[float, float], K: np.ndarray, plane: np.ndarray) -> n
     return None if s <= 0 else d * s
 
 
+def _remove_box_plane(
+    points: np.ndarray, up_plane: np.ndarray | None, seed: int, max_tilt_deg: float = 15.0
+) -> np.ndarray:
+    """Per-box table removal: the box's dominant plane, restricted (when `up_plane` is given) to
+    planes parallel to the table, as the official code's near-horizontal planes; a vertical face
+    found first is set aside for the search but kept in the object's points. Up to three rounds."""
+    search = np.arange(len(points))
+    for k in range(3):
+        if len(search) < 3:
+            break
+        plane, inliers = segment_plane(points[search], seed=seed + k)
+        if up_plane is None:
+            return np.delete(points, search[inliers], axis=0)
+        cos = abs(plane[:3] @ up_plane[:3]) / (
+            np.linalg.norm(plane[:3]) * np.linalg.norm(up_plane[:3])
+        )
+        if cos >= np.cos(np.radians(max_tilt_deg)):
+            return np.delete(points, search[inliers], axis=0)
+        search = search[~inliers]
+    return points
+
+
 @dataclass(frozen=True)
 class PickResult:
     point: np.ndarray | None  # camera frame
@@ -133,8 +155,7 @@ def pick_point(
     if len(p) < 3:
         return PickResult(None, "fewer than 3 points with depth in the box")
     if mode == "box":
-        _, inliers = segment_plane(p, seed=seed)
-        p = p[~inliers]
+        p = _remove_box_plane(p, scene_plane, seed)
     elif mode == "scene":
         if scene_plane is None:
             raise ValueError("scene mode needs the scene's table plane")
