@@ -138,7 +138,10 @@ def reproduce(
         _write(out / "tables" / "table2.tex", offline_table(results, "latex"))
     )
     largest, _ = load_model("largest-box", seed)
-    runs = size_bias_runs(get1, data, ["test-h", "test-r"]) + size_bias_runs(
+    last1 = max(r.step for r in finals[("gvcci", "env1")][2])
+    # the ENV1 model as its last ENV1 step left it (the in-memory one went on into ENV2)
+    get1_final, _ = load_model(str(out / "gvcci-env1" / f"get_step{last1}.pt"), seed)
+    runs = size_bias_runs(get1_final, data, ["test-h", "test-r"]) + size_bias_runs(
         largest, data, ["test-h"]
     )
     written["size_bias_json"] = str(write_json(runs, out / "size-bias" / "size_bias.json"))
