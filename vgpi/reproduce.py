@@ -21,10 +21,11 @@ METHODS = ("pseudoq", "gvcci")
 ENVS = ("env1", "env2")
 
 
-def loop_settings(quick: bool, seed: int) -> LoopConfig:
-    """The loop settings of a full or a quick run. GET's instructions per image and epoch (96)
-    were chosen on the val split (96: 37.4, 160: 33.9 precision@0.5 at step 540, GVCCI, ENV1)."""
-    base = LoopConfig(seed=seed, steps=DEFAULT_STEPS)
+def loop_settings(quick: bool, seed: int, text_encoder: str = "minilm") -> LoopConfig:
+    """The loop settings of a full or a quick run, chosen on the val split (precision@0.5 at step
+    540, GVCCI, ENV1): 96 GET instructions per image and epoch (96: 37.4, 160: 33.9) and the frozen
+    MiniLM text encoder (42.0 against 37.4 for the own word vocabulary)."""
+    base = LoopConfig(seed=seed, steps=DEFAULT_STEPS, text_encoder=text_encoder)
     if quick:
         return replace(base, per_image=24, place_per_image=8)
     return replace(base, per_image=96, place_per_image=48)
@@ -46,6 +47,7 @@ def reproduce(
     seed: int = 0,
     data: str | Path | None = None,
     log=print,
+    text_encoder: str = "minilm",
 ) -> dict:
     """Run everything; return the paths of what was written."""
     from vgpi.build import default_home
@@ -76,7 +78,7 @@ def reproduce(
         )
         result_files.append(out / "zero-shot" / name / "results.json")
     log(f"zero-shot baselines scored ({time.perf_counter() - t0:.0f} s)")
-    settings = loop_settings(quick, seed)
+    settings = loop_settings(quick, seed, text_encoder)
     finals = {}
     for env in ENVS:
         for method in METHODS:

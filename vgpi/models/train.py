@@ -14,7 +14,7 @@ import torch
 from torch.nn import functional as F
 
 from vgpi.model import InstructionTable, Scene
-from vgpi.models.get import Grounder, _box_targets, _encode_tokens, scene_proposals
+from vgpi.models.get import Grounder, _box_targets, scene_proposals
 
 
 @dataclass(frozen=True)
@@ -99,28 +99,22 @@ def train_epoch(
             _, p = model.proposal_tokens(scene)
             n = len(keep)
             props.append((p, n))
-            tokens.append(_encode_tokens([str(table.text[rows[k]]) for k in keep], model.index))
+            tokens += [str(table.text[rows[k]]) for k in keep]
             targets.append(torch.tensor([tgt[k][0] for k in keep]))
             deltas.append(torch.from_numpy(np.stack([tgt[k][1] for k in keep])))
         if not props:
             continue
         pmax = max(p.shape[0] for p, _ in props)
-        lmax = max(t.shape[1] for t in tokens)
         prop_batch = torch.cat(
             [F.pad(p, (0, 0, 0, pmax - p.shape[0]))[None].expand(n, -1, -1) for p, n in props]
         )
         pad_batch = torch.cat(
             [(torch.arange(pmax) >= p.shape[0])[None].expand(n, -1) for p, n in props]
         )
-        tok_batch = torch.cat([F.pad(t, (0, lmax - t.shape[1])) for t in tokens])
-        if config.word_dropout > 0:
-            drop = (torch.from_numpy(rng.random(tok_batch.shape)) < config.word_dropout) & (
-                tok_batch > 0
-            )
-            tok_batch = tok_batch.masked_fill(drop, 1)
+        text, text_pad = model.text_inputs(tokens, config.word_dropout, rng)
         target = torch.cat(targets)
         delta = torch.cat(deltas)
-        logits, refine = model.net(prop_batch, pad_batch, tok_batch)
+        logits, refine = model.net(prop_batch, pad_batch, text, text_pad)
         loss = F.cross_entropy(logits, target)
         chosen = refine[torch.arange(len(target)), target]
         loss = loss + config.refine_weight * F.smooth_l1_loss(chosen, delta)
