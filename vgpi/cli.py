@@ -379,6 +379,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--data", type=Path, help="a built VGPI-Sim folder (default: build it if missing)"
     )
+    p.add_argument(
+        "--text-encoder",
+        choices=("words", "minilm"),
+        default="minilm",
+        help="GET/SET text side: the frozen MiniLM (chosen on val) or the own word vocabulary",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_reproduce)
 
