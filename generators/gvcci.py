@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vgpi.boxes import box_area, box_centers
+from vgpi.boxes import box_area, box_centers, clip_boxes, shift_boxes
 from vgpi.generators.preprocess import (
     Objects,
     PreprocessConfig,
@@ -322,11 +322,7 @@ def assemble(
         wh = objs.sizes[objs.image[obj]]
         area = box_area(ref)
         for prep, (fx, fy) in place.shifts.items():
-            shifted = ref.copy()
-            shifted[:, [0, 2]] += (fx * wh[:, 0])[:, None]
-            shifted[:, [1, 3]] += (fy * wh[:, 1])[:, None]
-            shifted[:, [0, 2]] = np.clip(shifted[:, [0, 2]], 0, wh[:, :1])
-            shifted[:, [1, 3]] = np.clip(shifted[:, [1, 3]], 0, wh[:, 1:])
+            shifted = clip_boxes(shift_boxes(ref, fx * wh[:, 0], fy * wh[:, 1]), wh[:, 0], wh[:, 1])
             sel = np.flatnonzero(box_area(shifted) >= place.min_visible * area).tolist()
             for cmd in place.commands:
                 head = f"{cmd} {prep} the "

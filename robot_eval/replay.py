@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vgpi.boxes import box_centers, paired_iou
+from vgpi.boxes import box_centers, paired_iou, shift_boxes
 from vgpi.model import InstructionTable, Scene
 from vgpi.robot_eval.geometry import organized_points, pick_point, ray_plane, scene_table_plane
 
@@ -162,7 +162,7 @@ def rule_place_box(
     d = direction_of(text)
     dx, dy = config.offsets.get(d, (0.0, 0.0)) if d else (0.0, 0.0)
     dx, dy = dx * scene.width / 640.0, dy * scene.height / 480.0
-    return np.asarray(reference_box, np.float32) + np.array([dx, dy, dx, dy], np.float32)
+    return shift_boxes(reference_box, dx, dy)[0]
 
 
 def replay(

@@ -73,11 +73,15 @@ def shift_boxes(xyxy: np.ndarray, dx: np.ndarray | float, dy: np.ndarray | float
     return out
 
 
-def clip_boxes(xyxy: np.ndarray, width: float, height: float) -> np.ndarray:
-    """Boxes clipped to the image rectangle [0, width] x [0, height]."""
+def clip_boxes(
+    xyxy: np.ndarray, width: np.ndarray | float, height: np.ndarray | float
+) -> np.ndarray:
+    """Boxes clipped to their image rectangle [0, width] x [0, height] (one size, or one a box)."""
     out = np.array(xyxy, dtype=np.float32, copy=True).reshape(-1, 4)
-    out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0, width)
-    out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0, height)
+    w = np.asarray(width, np.float32).reshape(-1, 1)
+    h = np.asarray(height, np.float32).reshape(-1, 1)
+    out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0, w)
+    out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0, h)
     return out
 
 

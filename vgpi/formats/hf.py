@@ -442,13 +442,3 @@ def read_scenes(
         for s in scenes_from_arrow(table, with_images):
             scenes[s.image_id] = s
     return scenes
-
-
-def image_bytes_by_id(tables: Iterable[pa.Table]) -> dict[str, bytes]:
-    """image_id -> encoded image from tables with `image_id` and `image` columns."""
-    out: dict[str, bytes] = {}
-    for t in tables:
-        ids = t.column("image_id").to_pylist()
-        imgs = t.column("image").combine_chunks().field("bytes").to_pylist()
-        out.update(zip(ids, imgs))
-    return out
