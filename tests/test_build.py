@@ -116,7 +116,12 @@ def _code_pickle(src: Path) -> None:
     (src / "Test-E.pth").write_bytes(pickle.dumps([_Evil()], protocol=2))
 
 
+def _corrupt_train_image(src: Path) -> None:
+    (src / "ENV1_train" / "0001.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+
+
 BAD_INPUTS = {
+    "corrupt train image": (_corrupt_train_image, "ENV1_train/0001.png: not a decodable image"),
     "truncated line": (_tsv_edit(1, _truncate), "Test-H.tsv: record line 2"),
     "wrong column count": (
         _tsv_edit(2, lambda c: [*c, "extra"]),
@@ -178,6 +183,11 @@ def test_bad_input_gets_one_clear_line_and_no_output(
     err = capsys.readouterr().err.strip().splitlines()
     if case == "missing Test-E image":  # two records use the image: one line each, under a count
         assert err[0].endswith("2 problems found:") and "record 3" in err[2]
+        err = err[1:2]
+    if (
+        case == "corrupt train image"
+    ):  # the folder and the sample list both name the file, once each
+        assert err[0].endswith("2 problems found:") and all(expected in line for line in err[1:])
         err = err[1:2]
     assert len(err) == 1, err
     assert expected in err[0]

@@ -90,7 +90,7 @@ def read_official_source(source: str | Path, problems: list[Problem] | None = No
 
     for folder, (subset, env) in TRAIN_FOLDERS.items():
         if (source / folder).is_dir():
-            found = read_image_folder(source / folder, subset, env)
+            found = read_image_folder(source / folder, subset, env, problems)
             add_scenes(found)
             used += [Path(s.image_path) for s in found if s.image_path]
     for fname, (config, env) in OFFICIAL_TSV.items():

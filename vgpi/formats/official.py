@@ -190,6 +190,7 @@ def read_sample_list(
     fname = str(path)
     records = _list_records(load_pth(path), fname)
     sizes: dict[str, tuple[int, int] | None] = {}
+    undecodable: set[str] = set()
     keep: list[int] = []
     files: list[str] = []
     boxes = np.full((len(records), 4), np.nan, np.float32)
@@ -225,7 +226,10 @@ def read_sample_list(
             except (UnidentifiedImageError, OSError):
                 raise_or_collect(Problem(str(img), None, "not a decodable image"), problems)
                 sizes[file_name] = None
+                undecodable.add(file_name)
                 continue
+        if file_name in undecodable:
+            continue  # reported once, for the image file
         if sizes[file_name] is None:
             raise_or_collect(
                 Problem(fname, i, f"image file {image_dir / file_name} is missing"), problems
@@ -329,13 +333,19 @@ def read_attribute_vocab(path: str | Path) -> list[str]:
         return [line.split(",")[0].strip().lower() for line in f if line.strip()]
 
 
-def read_image_folder(folder: str | Path, subset: str, environment: str) -> list[Scene]:
+def read_image_folder(
+    folder: str | Path, subset: str, environment: str, problems: list[Problem] | None = None
+) -> list[Scene]:
     """Scenes for every image in a train folder (ENV1_train/, ENV2_train/), sizes from the headers."""
     folder = Path(folder)
     scenes = []
     for p in sorted(folder.iterdir()):
         if p.suffix.lower() in IMAGE_SUFFIXES:
-            w, h = image_size(p)
+            try:
+                w, h = image_size(p)
+            except (UnidentifiedImageError, OSError):
+                raise_or_collect(Problem(str(p), None, "not a decodable image"), problems)
+                continue
             scenes.append(
                 Scene(f"{subset}/{p.stem}", environment, w, h, image_path=str(p), subset=subset)
             )
