@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +47,6 @@ class StepRecord:
     set: dict | None
     results: str | None
     seconds: float
-    extra: dict = field(default_factory=dict)
 
 
 def _save(obj: dict, path: Path) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from vgpi.model import GroundTruthObjects, InstructionTable, Scene
 from vgpi.sim import annotator
-from vgpi.sim.detector import NoiseModel, detect
+from vgpi.sim.detector import detect
 from vgpi.sim.render import FLOOR_ID, ROBOT_ID, TABLE_ID, WALL_ID, Rendered, instance_boxes, render
 from vgpi.sim.world import ENVS, EnvSpec, SimObject, sample_layout
 
@@ -345,4 +345,3 @@ def build_split_scenes(
 
 
 ANNOTATOR_VERSION = "1.0"
-NOISE = NoiseModel()

@@ -158,9 +158,7 @@ def render(
     shadow[valid] = np.isfinite(sc.cast_rays(o3d.core.Tensor(shadow_rays))["t_hit"].numpy())
 
     base = np.asarray(geom_colour)[gid_safe]
-    if not env.cluttered:
-        pass
-    else:  # wood grain on the ENV2 table
+    if env.cluttered:  # wood grain on the ENV2 table
         grain = 0.08 * np.sin(points[..., 0] * 90.0 + 3.0 * np.sin(points[..., 1] * 13.0))
         base = np.where((instance == TABLE_ID)[..., None], base * (1.0 + grain[..., None]), base)
     lambert = np.clip(normals @ LIGHT, 0.0, 1.0)
