@@ -176,6 +176,13 @@ def nearby_relations(
     return i, j, code
 
 
+def _first_of_each(keys: np.ndarray) -> np.ndarray:
+    """Sorted indices of the first row of each distinct row of an (N, k) integer array."""
+    if len(keys) == 0:
+        return np.zeros(0, np.int64)
+    return np.sort(np.unique(keys, axis=0, return_index=True)[1])
+
+
 def table_locations(centers: np.ndarray, sizes: np.ndarray) -> list[list[str]]:
     """Absolute places on the table from the box centre (thirds across, top 2/5 down)."""
     w, h = sizes[:, 0], sizes[:, 1]
@@ -234,32 +241,17 @@ def expressions(objs: Objects, config: GvcciConfig) -> _Expressions:
     words = ("on the left side of", "on the right side of", "behind", "in front of")
     ii, jj, code = nearby_relations(objs, centers, config)
     # one expression per (object, relation, phrase of the other): two "cans" next to a cup give one
-    _, pcode = (
-        np.unique(np.asarray(phrase, dtype=object).astype(str), return_inverse=True)
+    pcode = (
+        np.unique(np.asarray(phrase, dtype=object).astype(str), return_inverse=True)[1]
         if phrase
-        else (None, np.zeros(0, int))
+        else np.zeros(0, int)
     )
-    _, first = (
-        np.unique(np.stack([ii, code, pcode[jj]], 1), axis=0, return_index=True)
-        if len(ii)
-        else (None, np.zeros(0, int))
-    )
-    first = np.sort(first)
-    ii, jj, code = ii[first].tolist(), jj[first].tolist(), code[first].tolist()
-    horiz = np.asarray(code) < 2
-    _, first_next = (
-        np.unique(
-            np.stack([np.asarray(ii)[horiz], pcode[np.asarray(jj, int)[horiz]]], 1),
-            axis=0,
-            return_index=True,
-        )
-        if horiz.any()
-        else (None, np.zeros(0, int))
-    )
-    hi, hj = (
-        np.asarray(ii)[horiz][np.sort(first_next)].tolist(),
-        np.asarray(jj, int)[horiz][np.sort(first_next)].tolist(),
-    )
+    keep = _first_of_each(np.stack([ii, code, pcode[jj]], 1))
+    ii, jj, code = ii[keep], jj[keep], code[keep]
+    horiz = np.flatnonzero(code < 2)
+    horiz = horiz[_first_of_each(np.stack([ii[horiz], pcode[jj[horiz]]], 1))]
+    hi, hj = ii[horiz].tolist(), jj[horiz].tolist()
+    ii, jj, code = ii.tolist(), jj.tolist(), code.tolist()
     nxt = list(zip(hi, hj))
     ex.extend(
         [i for i, _ in nxt], [f"{phrase[i]} next to {phrase[j]}" for i, j in nxt], "IV/nearby"

@@ -14,9 +14,9 @@ from vgpi.model import InstructionTable, Scene
 
 
 def load_splits(
-    data: str | Path, splits: list[str]
+    data: str | Path, splits: list[str], with_depth: bool = False
 ) -> tuple[dict[str, InstructionTable], dict[str, Scene], dict]:
-    """The instructions of each split, the scenes they use, and the dataset's identity."""
+    """The instructions of each split, the scenes they use (with depth if asked), and the dataset's identity."""
     manifest = hf.read_manifest(data)
     tables = {}
     for split in splits:
@@ -26,7 +26,7 @@ def load_splits(
             )
         tables[split] = hf.read_instructions(data, split)
     ids = {str(i) for t in tables.values() for i in t.image_id.tolist()}
-    scenes = hf.read_scenes(data, with_images=True, with_depth=False, image_ids=ids)
+    scenes = hf.read_scenes(data, with_images=True, with_depth=with_depth, image_ids=ids)
     dataset = {
         "path": str(data),
         "name": manifest["name"],

@@ -32,9 +32,8 @@ def run_replay(
     """Replay the zero-shot pair (`zero_shot` + rule) and each (pick, place) pair; write
     results.json (Table III rows, every episode of the last pair) and its failure PNGs."""
     config = config or ReplayConfig()
-    tables, scenes, dataset = load_splits(data, [split])
+    tables, scenes, dataset = load_splits(data, [split], with_depth=True)
     table = tables[split]
-    scenes = _with_depth(data, scenes)
     todo = [(zero_shot, "rule", True)] + [
         (p, q, False) for p, q in pairs if (p, q) != (zero_shot, "rule")
     ]
@@ -72,12 +71,6 @@ def run_replay(
         tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         os.replace(tmp, out / "results.json")
     return summary
-
-
-def _with_depth(data, scenes: dict) -> dict:
-    from vgpi.formats import hf
-
-    return hf.read_scenes(data, with_images=True, with_depth=True, image_ids=list(scenes))
 
 
 def _episode_dict(r: EpisodeResult) -> dict:
