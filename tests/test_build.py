@@ -24,7 +24,7 @@ def test_built_folder_loads_with_datasets_offline(built: Path, tmp_path: Path) -
     row = ds[0]
     assert isinstance(row["image"], Image.Image) and row["image"].size == (372, 216)
     assert row["instruction"].startswith("pick the")
-    assert len(row["box"]) == 4 and row["reference_box"] is None
+    assert len(row["box"]) == 4 and all(v != v for v in row["reference_box"])  # NaN: no box
     scenes = datasets.load_dataset(str(built), "scenes", cache_dir=str(tmp_path))
     assert set(scenes) == {"env1", "env2"}
     test_e = datasets.load_dataset(str(built), "test-e", split="test", cache_dir=str(tmp_path))

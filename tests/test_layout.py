@@ -14,10 +14,9 @@ ORCHESTRATION = (
     "vgpi/sim/__init__.py",
     "vgpi/lifelong/",
     "vgpi/reproduce.py",
-    "vgpi/evaluation.py",
+    "vgpi/commands/",
     "vgpi/model_loading.py",
     "vgpi/models/",
-    "vgpi/replay_run.py",
 )
 
 

@@ -99,7 +99,7 @@ def _tags(items: list[str]) -> dict:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from vgpi.evaluation import format_results, run_eval
+    from vgpi.commands.evaluate import format_results, run_eval
 
     splits = [s for s in args.split.split(",") if s]
     if args.predictions is not None:
@@ -121,8 +121,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
+    from vgpi.commands.evaluate import size_bias_runs
     from vgpi.eval.size_bias import plot, write_json
-    from vgpi.evaluation import size_bias_runs
     from vgpi.model_loading import load_model
 
     model, _ = load_model(args.model, args.seed)
@@ -211,8 +211,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from vgpi.commands.replay import run_replay
     from vgpi.eval.tables import online_table
-    from vgpi.replay_run import run_replay
     from vgpi.robot_eval.replay import ReplayConfig
 
     config = ReplayConfig(table_mode=args.table_mode, cluster=args.cluster, seed=args.seed)

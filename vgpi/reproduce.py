@@ -51,9 +51,9 @@ def reproduce(
 ) -> dict:
     """Run everything; return the paths of what was written."""
     from vgpi.build import default_home
+    from vgpi.commands.evaluate import run_eval, size_bias_runs
     from vgpi.eval.size_bias import plot, write_json
     from vgpi.eval.tables import load_results, make_table, offline_table
-    from vgpi.evaluation import run_eval, size_bias_runs
     from vgpi.model_loading import load_model
     from vgpi.sim import SIM_VERSION, build_sim
 
@@ -148,8 +148,8 @@ def reproduce(
     )
     written["size_bias_json"] = str(write_json(runs, out / "size-bias" / "size_bias.json"))
     written["size_bias_png"] = str(plot(runs, out / "size-bias" / "size_bias.png"))
+    from vgpi.commands.replay import run_replay
     from vgpi.eval.tables import online_table
-    from vgpi.replay_run import run_replay
 
     pairs = []
     for method in METHODS:

@@ -13,6 +13,7 @@ from PIL import Image
 from vgpi.boxes import box_problems
 from vgpi.errors import Problem, VgpiError
 from vgpi.formats import hf
+from vgpi.source import read_official_source
 
 
 def validate_path(path: str | Path) -> list[Problem]:
@@ -20,8 +21,6 @@ def validate_path(path: str | Path) -> list[Problem]:
     path = Path(path)
     if (path / hf.MANIFEST).is_file():
         return validate_folder(path)
-    from vgpi.build import read_official_source
-
     problems: list[Problem] = []
     try:
         read_official_source(path, problems)
@@ -69,6 +68,7 @@ def validate_folder(folder: str | Path) -> list[Problem]:
             continue
         if rows != meta["rows"]:
             problems.append(Problem(str(p), None, f"{rows} rows, the manifest says {meta['rows']}"))
+    problems += _check_card(folder, manifest)
     if problems:
         return problems  # content checks on changed files would only repeat the same news
 
@@ -76,9 +76,7 @@ def validate_folder(folder: str | Path) -> list[Problem]:
     train_hashes: dict[str, str] = {}
     test_hashes: dict[str, str] = {}
     for config, splits in manifest["configs"].items():
-        kind = (
-            "scenes" if config == hf.SCENES else ("train" if config in hf.TRAIN_CONFIGS else "test")
-        )
+        kind = hf.config_kind(config)
         expected = list(hf.features(kind))
         for split in splits:
             p = folder / hf.shard_path(config, split)
@@ -102,6 +100,77 @@ def validate_folder(folder: str | Path) -> list[Problem]:
                 test_hashes[sha],
                 f"test image is also in a train split as {train_hashes[sha]} (same content)",
             )
+        )
+    return problems
+
+
+def _check_card(folder: Path, manifest: dict) -> list[Problem]:
+    """The card's configs and features against the shards `load_dataset` will read with them,
+    and the manifest's fingerprint against its file list."""
+    import fnmatch
+
+    from datasets.info import DatasetInfosDict
+    from huggingface_hub import DatasetCard
+
+    readme = folder / "README.md"
+    if not readme.is_file():
+        return [Problem(str(readme), None, "missing: load_dataset needs the card's configs")]
+    try:
+        card = DatasetCard.load(readme)
+        infos = DatasetInfosDict.from_dataset_card_data(card.data)
+    except Exception as exc:
+        return [Problem(str(readme), None, f"the card does not parse ({type(exc).__name__})")]
+    problems: list[Problem] = []
+    configs = {c["config_name"]: c for c in card.data.get("configs") or []}
+    if sorted(configs) != sorted(manifest.get("configs", {})):
+        problems.append(
+            Problem(
+                str(readme),
+                None,
+                f"card configs {sorted(configs)} differ from the manifest's {sorted(manifest.get('configs', {}))}",
+            )
+        )
+    listed = set(manifest.get("files", {}))
+    on_disk = sorted(
+        str(p.relative_to(folder)).replace("\\", "/") for p in folder.rglob("*") if p.is_file()
+    )
+    for name, entry in configs.items():
+        for data_file in entry.get("data_files", []):
+            for rel in fnmatch.filter(on_disk, data_file["path"]):
+                if rel not in listed:
+                    problems.append(
+                        Problem(
+                            str(folder / rel),
+                            None,
+                            f"not in the manifest, but load_dataset would read it as config {name!r}",
+                        )
+                    )
+        info = infos.get(name)
+        if info is None or info.features is None:
+            problems.append(Problem(str(readme), f"config {name}", "no features in dataset_info"))
+            continue
+        expected = info.features.arrow_schema.remove_metadata()
+        for split in manifest.get("configs", {}).get(name, {}):
+            p = folder / hf.shard_path(name, split)
+            if not p.is_file():
+                continue
+            try:
+                actual = pq.ParquetFile(p).schema_arrow.remove_metadata()
+            except Exception:
+                continue  # reported with the manifest's checks
+            if not actual.equals(expected):
+                problems.append(
+                    Problem(
+                        str(p),
+                        None,
+                        f"schema differs from the card's features for config {name!r} "
+                        f"(columns {actual.names} vs {expected.names})",
+                    )
+                )
+    files = manifest.get("files", {})
+    if manifest.get("fingerprint") != hf.fingerprint(files):
+        problems.append(
+            Problem(str(folder / hf.MANIFEST), None, "fingerprint does not match its file list")
         )
     return problems
 

@@ -36,6 +36,15 @@ def split_name(config: str) -> str:
     return "train"
 
 
+def config_kind(config: str) -> str:
+    """The table kind of a config: `scenes`, `test` (images embedded: test-* and val) or `train`."""
+    if config == SCENES:
+        return "scenes"
+    if config in TEST_CONFIGS or config == VAL_CONFIG:
+        return "test"
+    return "train"
+
+
 def shard_path(config: str, split: str) -> str:
     return f"{config}/{split}-00000-of-00001.parquet"
 
@@ -116,10 +125,10 @@ def features(kind: str):  # -> datasets.Features
 
 
 def _box_array(boxes: np.ndarray) -> pa.Array:
+    """Boxes as a fixed-size list column; a row without a box is four NaNs, never null, so that
+    `ds.with_format("torch")` batches with the default collate."""
     boxes = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
-    mask = np.isnan(boxes).any(1)
-    flat = pa.array(boxes.reshape(-1), pa.float32())
-    return pa.FixedSizeListArray.from_arrays(flat, 4, mask=pa.array(mask) if mask.any() else None)
+    return pa.FixedSizeListArray.from_arrays(pa.array(boxes.reshape(-1), pa.float32()), 4)
 
 
 def _uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
@@ -286,6 +295,14 @@ def write_parquet(table: pa.Table, path: Path) -> None:
     pq.write_table(table, path, compression="zstd", row_group_size=50_000, write_statistics=False)
 
 
+def fingerprint(files: dict[str, dict]) -> str:
+    """The dataset's identity: a sha256 over every shard's path and sha256."""
+    h = hashlib.sha256()
+    for rel in sorted(files):
+        h.update(f"{rel}:{files[rel]['sha256']}\n".encode())
+    return h.hexdigest()
+
+
 def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -294,19 +311,72 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_card(folder: Path, shards: dict[str, dict[str, int]], title: str, body: str) -> None:
-    """README.md dataset card: YAML `configs:` (one split per config) and `dataset_info`, then `body`."""
+CITATION = """@inproceedings{kim2023gvcci,
+  title     = {{GVCCI}: Lifelong Learning of Visual Grounding for Language-Guided Robotic Manipulation},
+  author    = {Kim, Junghyun and Kang, Gi-Cheon and Kim, Jaein and Shin, Suyeon and Zhang, Byoung-Tak},
+  booktitle = {IEEE/RSJ International Conference on Intelligent Robots and Systems (IROS)},
+  year      = {2023}
+}"""
+
+CONFIG_DESCRIPTIONS = {
+    SCENES: "one row an image: bytes, detections (and, for simulated data, depth, intrinsics, ground truth)",
+    "test-h": "human pick instructions on hard ENV1 scenes (many look-alike objects)",
+    "test-r": "human pick instructions on random ENV1 scenes",
+    "test-e": "human pick and place pairs in ENV2",
+    VAL_CONFIG: "held-out train-distribution scenes with annotated instructions, for model selection",
+    "train-env1": "generated instructions on the ENV1 training scenes (image_id refers to scenes)",
+    "train-env2": "generated instructions on the ENV2 training scenes (image_id refers to scenes)",
+}
+
+
+def size_category(n: int) -> str:
+    """The Hub's `size_categories` bucket of `n` rows."""
+    for limit, name in ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K")):
+        if n < limit:
+            return name
+    return "100K<n<1M" if n < 1_000_000 else "1M<n<10M"
+
+
+def write_card(
+    folder: Path,
+    shards: dict[str, dict[str, int]],
+    title: str,
+    body: str,
+    license_id: str = "other",
+) -> None:
+    """README.md dataset card the Hub accepts: metadata (license, task, language, size), YAML
+    `configs:` (one split per config) and `dataset_info` with byte and row counts, then `body`."""
     from datasets import SplitDict, SplitInfo
     from datasets.info import DatasetInfo, DatasetInfosDict
     from huggingface_hub import DatasetCardData
 
-    card = DatasetCardData()
+    card = DatasetCardData(
+        pretty_name=title,
+        license=license_id,
+        language=["en"],
+        task_categories=["zero-shot-object-detection", "object-detection"],
+        tags=[
+            "visual-grounding",
+            "referring-expression-comprehension",
+            "robotics",
+            "pick-and-place",
+        ],
+        size_categories=[size_category(sum(n for c in shards.values() for n in c.values()))],
+    )
     infos = {}
     configs = []
     for config, splits in shards.items():
-        kind = "scenes" if config == SCENES else ("test" if config in TEST_CONFIGS else "train")
-        split_dict = SplitDict({s: SplitInfo(s, num_examples=n) for s, n in splits.items()})
-        infos[config] = DatasetInfo(features=features(kind), config_name=config, splits=split_dict)
+        nbytes = {s: (folder / shard_path(config, s)).stat().st_size for s in splits}
+        split_dict = SplitDict(
+            {s: SplitInfo(s, num_bytes=nbytes[s], num_examples=n) for s, n in splits.items()}
+        )
+        infos[config] = DatasetInfo(
+            features=features(config_kind(config)),
+            config_name=config,
+            splits=split_dict,
+            download_size=sum(nbytes.values()),
+            dataset_size=sum(nbytes.values()),
+        )
         entry: dict = {
             "config_name": config,
             "data_files": [{"split": s, "path": f"{config}/{s}-*.parquet"} for s in splits],
@@ -316,7 +386,11 @@ def write_card(folder: Path, shards: dict[str, dict[str, int]], title: str, body
         configs.append(entry)
     DatasetInfosDict(infos).to_dataset_card_data(card)
     card.configs = configs
-    text = f"---\n{card.to_yaml()}\n---\n\n# {title}\n\n{body}"
+    described = "\n".join(f"- `{c}`: {CONFIG_DESCRIPTIONS.get(c, 'instructions')}" for c in shards)
+    text = (
+        f"---\n{card.to_yaml()}\n---\n\n# {title}\n\n{body.rstrip()}\n\n"
+        f"## Configs in this folder\n\n{described}\n\n## Citation\n\n```bibtex\n{CITATION}\n```\n"
+    )
     (folder / "README.md").write_text(text, encoding="utf-8")
 
 

@@ -73,7 +73,7 @@ def run_loop(
     import torch
     from tqdm.auto import tqdm
 
-    from vgpi.evaluation import run_eval
+    from vgpi.commands.evaluate import run_eval
     from vgpi.models.get import Grounder, ModelConfig, build_vocabulary
     from vgpi.models.train import TrainConfig, train_epoch
 

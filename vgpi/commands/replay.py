@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from vgpi import __version__
-from vgpi.evaluation import load_splits
+from vgpi.commands.evaluate import load_splits
 from vgpi.robot_eval.replay import EpisodeResult, ReplayConfig, rates, replay
 
 SCHEMA = "vgpi.replay/1"
