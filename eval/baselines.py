@@ -43,6 +43,7 @@ class RandomProposal:
     """A proposal drawn at random for each instruction (seeded)."""
 
     name = "random-proposal"
+    needs_proposals = True
 
     def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng(seed)
@@ -58,6 +59,7 @@ class LargestBox:
     """The largest proposal whatever the instruction: the size prior the paper finds in OFA."""
 
     name = "largest-box"
+    needs_proposals = True
 
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         _, boxes = proposals(scene)
@@ -75,6 +77,7 @@ class Lexical:
     instruction; ties go to the higher detection score."""
 
     name = "lexical"
+    needs_proposals = True
 
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         keep, boxes = proposals(scene)

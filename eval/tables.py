@@ -3,9 +3,14 @@
 `offline_table`: the layout of the GVCCI paper's Table II. Rows are backbone x dataset; a Z-S
 column (the backbone's zero-shot result; where a backbone has none, the strongest zero-shot
 baseline on that split, flagged with a dagger); then one column per method and time step with
-the absolute gain over Z-S in parentheses; the best of each method in a row in bold.
+the absolute gain over Z-S in parentheses, computed from the printed (rounded) values so that
+every cell adds up as printed, and marked * when a paired bootstrap over the same instructions
+(both result folders' `samples_<split>.parquet`) gives p < 0.05; the best of each method in a
+row in bold, every tied cell included.
 `online_table`: the layout of Table III: a row per pick / place model pair, the four replay
 columns, gains over the zero-shot row in parentheses.
+LaTeX tables are `table*` (both columns of a two-column paper) with the tabular scaled to the
+text width, since Table II has eleven columns.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ def make_table(
     fmt: str = "markdown",
     bold: Iterable[tuple[int, int]] = (),
     caption: str = "",
+    wide: bool = False,
 ) -> str:
     """A table as Markdown or LaTeX (booktabs); `bold` lists (row, column) cells to set in bold."""
     bold = set(bold)
@@ -49,24 +55,70 @@ def make_table(
             )
 
         cols = "l" * 2 + "c" * (len(header) - 2)
-        lines = ["\\begin{table}[t]", "\\centering", f"\\begin{{tabular}}{{{cols}}}", "\\toprule"]
+        env = "table*" if wide else "table"
+        lines = [f"\\begin{{{env}}}[t]", "\\centering"]
+        lines += ["\\resizebox{\\textwidth}{!}{%"] if wide else []
+        lines += [f"\\begin{{tabular}}{{{cols}}}", "\\toprule"]
         lines.append(" & ".join(esc(h) for h in header) + " \\\\")
         lines.append("\\midrule")
         lines += [" & ".join(esc(c) for c in row) + " \\\\" for row in body]
         lines += ["\\bottomrule", "\\end{tabular}"]
+        lines += ["}"] if wide else []
         if caption:
             lines.append(f"\\caption{{{esc(caption)}}}")
-        lines.append("\\end{table}")
+        lines.append(f"\\end{{{env}}}")
         return "\n".join(lines) + "\n"
     raise ValueError(f"unknown table format {fmt!r}")
 
 
 def load_results(paths: Iterable[str | Path]) -> list[dict]:
+    """Result files, each remembering its folder (`_dir`) so its per-sample hits can be read."""
+    from vgpi.errors import VgpiError
+
     out = []
     for p in paths:
-        with open(p, encoding="utf-8") as f:
-            out.append(json.load(f))
+        try:
+            with open(p, encoding="utf-8") as f:
+                r = json.load(f)
+        except (OSError, ValueError) as exc:
+            raise VgpiError(f"{p}: not a readable results file ({type(exc).__name__})") from None
+        if not isinstance(r, dict):
+            raise VgpiError(f"{p}: not a results file (expected a JSON object)")
+        r["_dir"] = str(Path(p).parent)
+        out.append(r)
     return out
+
+
+def _hits(result: dict, split: str, action: str = "pick") -> dict[str, bool] | None:
+    """uid -> hit of one split's samples, when the result's folder still holds them."""
+    path = Path(result.get("_dir", "")) / f"samples_{split}.parquet"
+    if "_dir" not in result or not path.is_file():
+        return None
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path, columns=["uid", "action", "correct"]).to_pydict()
+    return {u: bool(c) for u, a, c in zip(t["uid"], t["action"], t["correct"]) if a == action}
+
+
+def significant(a: dict, b: dict, split: str, seed: int = 0) -> bool | None:
+    """Is b's gain over a on `split` significant (paired bootstrap, p < 0.05)? None if unknown."""
+    import numpy as np
+
+    from vgpi.eval.metrics import paired_bootstrap
+
+    ha, hb = _hits(a, split), _hits(b, split)
+    if ha is None or hb is None or set(ha) != set(hb):
+        return None
+    uids = sorted(ha)
+    _, _, p = paired_bootstrap(
+        np.array([ha[u] for u in uids]), np.array([hb[u] for u in uids]), seed
+    )
+    return p < 0.05
+
+
+def _pct(v: float) -> float:
+    """A precision as the table prints it (one decimal)."""
+    return round(100 * v, 1)
 
 
 def _pick_precision(result: dict, split: str) -> float | None:
@@ -99,29 +151,33 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
     splits = [s for s in SPLIT_NAMES if any(_pick_precision(r, s) is not None for *_, r in tagged)]
     header = ["Backbone", "Dataset", "Z-S", *[f"{METHOD_NAMES.get(m, m)} {s}" for m, s in columns]]
     rows, bold = [], []
-    dagger = False
+    dagger = starred = False
     for b in backbones:
         for split in splits:
             zs_own = [
                 _pick_precision(r, split) for bb, m, _, r in tagged if bb == b and m == "zero-shot"
             ]
             zs_own = [v for v in zs_own if v is not None]
+            zs_result = None
             if zs_own:
                 zs, mark = zs_own[0], ""
+                zs_result = next(r for bb, m, _, r in tagged if bb == b and m == "zero-shot")
             else:
                 candidates = [
-                    v
-                    for _, m, _, r in tagged
+                    (v, i)
+                    for i, (_, m, _, r) in enumerate(tagged)
                     if m == "zero-shot" and (v := _pick_precision(r, split)) is not None
                 ]
-                zs, mark = (max(candidates), "†") if candidates else (None, "")
+                zs, mark = (max(candidates)[0], "†") if candidates else (None, "")
+                if candidates:
+                    zs_result = tagged[max(candidates)[1]][3]
                 dagger |= bool(mark)
             row = [b, SPLIT_NAMES[split], "-" if zs is None else f"{100 * zs:.1f}{mark}"]
             values: list[float | None] = []
             for m, s in columns:
-                v = next(
+                found = next(
                     (
-                        p
+                        (p, r)
                         for bb, mm, ss, r in tagged
                         if bb == b
                         and mm == m
@@ -131,24 +187,37 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
                     ),
                     None,
                 )
+                v = None if found is None else _pct(found[0])
                 values.append(v)
-                if v is None:
+                if found is None:
                     row.append("-")
                 else:
-                    gain = "" if zs is None else f" ({100 * (v - zs):+.1f})"
-                    row.append(f"{100 * v:.1f}{gain}")
+                    gain = ""
+                    if zs is not None:
+                        star = (
+                            "*"
+                            if zs_result is not None and significant(zs_result, found[1], split)
+                            else ""
+                        )
+                        gain = f" ({v - _pct(zs):+.1f}{star})"
+                        starred |= bool(star)
+                    row.append(f"{v:.1f}{gain}")
             if not any(v is not None for v in values) and zs is None:
                 continue
             for m in dict.fromkeys(mm for mm, _ in columns):
                 idx = [k for k, (mm, _) in enumerate(columns) if mm == m and values[k] is not None]
                 if idx:
-                    best = max(idx, key=lambda k: values[k])  # type: ignore[arg-type, return-value]
-                    bold.append((len(rows), 3 + best))
+                    top = max(values[k] for k in idx)  # type: ignore[type-var]
+                    bold += [(len(rows), 3 + k) for k in idx if values[k] == top]
             rows.append(row)
-    caption = "precision@0.5 (%), pick instructions; gains over Z-S in parentheses; best per method in bold."
+    caption = "precision@0.5 (%), pick instructions; gains over Z-S in parentheses; best per method in bold (ties: all)."
+    if starred:
+        caption += (
+            " * the gain is significant (paired bootstrap over the same instructions, p < 0.05)."
+        )
     if dagger:
         caption += " † no zero-shot run of this backbone: Z-S is the strongest zero-shot baseline on the split."
-    return make_table(header, rows, fmt, bold, caption)
+    return make_table(header, rows, fmt, bold, caption, wide=fmt == "latex")
 
 
 ONLINE_COLUMNS = (
@@ -174,19 +243,21 @@ def online_table(rows_in: list[dict], fmt: str = "markdown") -> str:
             gain = (
                 ""
                 if r is base or base is None or base.get(key) is None
-                else f" ({100 * (v - base[key]):+.1f})"
+                else f" ({_pct(v) - _pct(base[key]):+.1f})"
             )
-            row.append(f"{100 * v:.1f}{gain}")
+            row.append(f"{_pct(v):.1f}{gain}")
         rows.append(row)
     best = []
     for c, (key, _) in enumerate(ONLINE_COLUMNS):
-        vals = [(r.get(key), i) for i, r in enumerate(rows_in) if r.get(key) is not None]
+        vals = [(_pct(r[key]), i) for i, r in enumerate(rows_in) if r.get(key) is not None]
         if vals:
-            best.append((max(vals)[1], 2 + c))
+            top = max(v for v, _ in vals)
+            best += [(i, 2 + c) for v, i in vals if v == top]
     return make_table(
         header,
         rows,
         fmt,
         best,
-        "success rates (%) over Test-E episodes; gains over the zero-shot row in parentheses; best in bold.",
+        "success rates (%) over Test-E episodes; gains over the zero-shot row in parentheses; best in bold (ties: all).",
+        wide=fmt == "latex",
     )

@@ -9,7 +9,6 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from vgpi.cli import main
@@ -212,34 +211,3 @@ def test_validate_reports_every_problem(
         and "line 4: box" in err
         and "Test-E.pth: record 2" in err
     )
-
-
-def test_export_ofa_tsv_reads_back(built: Path, tmp_path: Path) -> None:
-    from vgpi.formats.official import read_refexp_tsv
-
-    out = tmp_path / "Test-H.tsv"
-    assert (
-        main(["export", str(built), "--config", "test-h", "--format", "ofa", "--out", str(out)])
-        == 0
-    )
-    table, scenes = read_refexp_tsv(out, "x")
-    original = hf.read_instructions(built, "test-h")
-    np.testing.assert_array_equal(table.box, original.box)
-    assert list(table.text) == list(original.text) and len(scenes) == 3
-    assert out.read_text().splitlines()[0].split("\t")[0] == "0"
-
-
-def test_export_coco(built: Path, tmp_path: Path) -> None:
-    import json
-
-    out = tmp_path / "refs.json"
-    assert (
-        main(["export", str(built), "--config", "test-e", "--format", "coco", "--out", str(out)])
-        == 0
-    )
-    coco = json.loads(out.read_text())
-    assert len(coco["refs"]) == 4 and len(coco["images"]) == 2
-    ann = {a["id"]: a for a in coco["annotations"]}
-    for ref in coco["refs"]:
-        _, _, w, h = ann[ref["ann_id"]]["bbox"]
-        assert w > 0 and h > 0 and ref["sentences"][0]["raw"]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vgpi.cli import main
-from vgpi.eval.metrics import Precision, bootstrap_ci, is_correct, precision, sample_iou
+from vgpi.eval.metrics import Precision, exact_ci, is_correct, precision, sample_iou
 from vgpi.eval.size_bias import kde, scaled_wasserstein
 from vgpi.eval.tables import make_table, offline_table
 
@@ -42,10 +42,16 @@ def test_touching_zero_area_and_missing_predictions() -> None:
     assert np.isnan(Precision().compute().precision[0.5])
 
 
-def test_bootstrap_is_seeded_and_covers() -> None:
-    hits = np.random.default_rng(0).random(500) < 0.3
-    a, b = bootstrap_ci(hits, seed=1), bootstrap_ci(hits, seed=1)
-    assert a == b and a[0] < hits.mean() < a[1] and a[1] - a[0] < 0.1
+@pytest.mark.parametrize("k, n", [(0, 68), (1, 68), (34, 68), (68, 68), (150, 500)])
+def test_exact_interval_equals_scipys_clopper_pearson(k: int, n: int) -> None:
+    from scipy.stats import binomtest
+
+    hits = np.zeros(n, bool)
+    hits[:k] = True
+    ref = binomtest(k, n).proportion_ci(0.95, method="exact")
+    lo, hi = exact_ci(hits)
+    assert lo == pytest.approx(ref.low, abs=1e-12) and hi == pytest.approx(ref.high, abs=1e-12)
+    assert hi > 0  # 0/68 no longer collapses to [0, 0]
 
 
 def test_streaming_precision() -> None:
@@ -82,9 +88,9 @@ def test_eval_largest_box_writes_json_and_parquet(baseline_results: Path) -> Non
     import pandas as pd
 
     res = json.loads((baseline_results / "largest-box" / "results.json").read_text())
-    assert res["schema"] == "vgpi.eval/1" and res["dataset"]["fingerprint"]
+    assert res["schema"] == "vgpi.eval/2" and res["dataset"]["fingerprint"]
     assert set(res["splits"]) == {"test-h", "test-r", "test-e"}
-    assert set(res["splits"]["test-e"]) == {"pick", "place"}
+    assert set(res["splits"]["test-e"]) == {"pick", "place", "all"}
     samples = pd.read_parquet(baseline_results / "largest-box" / "samples_test-h.parquet")
     assert {"uid", "instruction", "pred_box", "iou", "correct"} <= set(samples.columns)
     assert len(samples) == res["splits"]["test-h"]["pick"]["n"]
@@ -182,7 +188,7 @@ def test_predictions_file_round_trip_and_errors(
         main(["eval", "--predictions", str(extra), "--data", str(sim_built), "--split", "test-r"])
         == 2
     )
-    assert f"line {len(lines) + 1}: uid 'nope' is not in test-r" in capsys.readouterr().err
+    assert f"line {len(lines) + 1}: uid 'nope' is not in this dataset" in capsys.readouterr().err
 
 
 def test_unknown_model_gets_did_you_mean(

@@ -57,6 +57,38 @@ def paired_iou(a: np.ndarray, b: np.ndarray, plus_one: bool = False) -> np.ndarr
         return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
+def paired_giou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Generalized IoU of a[i] with b[i] (Rezatofighi et al. 2019): IoU minus the share of the
+    smallest enclosing box that the union leaves empty; in [-1, 1]."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    iou = paired_iou(a, b)
+    w = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0.0, None)
+    h = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0.0, None)
+    union = box_area(a) + box_area(b) - w * h
+    hull = (np.maximum(a[:, 2], b[:, 2]) - np.minimum(a[:, 0], b[:, 0])) * (
+        np.maximum(a[:, 3], b[:, 3]) - np.minimum(a[:, 1], b[:, 1])
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(hull > 0, iou - (hull - union) / np.where(hull > 0, hull, 1.0), iou)
+
+
+BOX_FORMATS = ("xyxy", "xywh", "cxcywh")
+
+
+def to_xyxy(boxes: np.ndarray, fmt: str = "xyxy") -> np.ndarray:
+    """(N, 4) boxes in `fmt` (xyxy corners, xywh COCO corner + size, cxcywh centre + size) as
+    float64 xyxy."""
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    if fmt == "xyxy":
+        return b.copy()
+    if fmt == "xywh":
+        return np.concatenate([b[:, :2], b[:, :2] + b[:, 2:]], 1)
+    if fmt == "cxcywh":
+        return np.concatenate([b[:, :2] - b[:, 2:] / 2, b[:, :2] + b[:, 2:] / 2], 1)
+    raise DataError(f"unknown box format {fmt!r}; use one of {', '.join(BOX_FORMATS)}")
+
+
 def box_centers(xyxy: np.ndarray) -> np.ndarray:
     """(N, 2) centres of (N, 4) boxes."""
     xyxy = np.asarray(xyxy, dtype=np.float64)

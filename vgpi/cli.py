@@ -102,8 +102,21 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from vgpi.commands.evaluate import format_results, run_eval
 
     splits = [s for s in args.split.split(",") if s]
+    thresholds = _thresholds(args.iou)
     if args.predictions is not None:
-        model, meta = None, {"name": args.predictions.name, "kind": "predictions"}
+        from vgpi.formats.hf import sha256_file
+
+        if not args.predictions.is_file():
+            raise SystemExit(f"vgpi eval: {args.predictions}: no such file")
+        model, meta = (
+            None,
+            {
+                "name": args.predictions.name,
+                "label": args.predictions.name,
+                "kind": "predictions",
+                "sha256": sha256_file(args.predictions),
+            },
+        )
     elif args.model is not None:
         from vgpi.model_loading import load_model
 
@@ -113,7 +126,18 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     meta.update(_tags(args.tag))
     out = args.out or Path("vgpi-results") / str(meta["name"]).replace("/", "_")
     results, _ = run_eval(
-        model, meta, args.data, splits, args.scoring, args.seed, out, args.predictions
+        model,
+        meta,
+        args.data,
+        splits,
+        args.scoring,
+        args.seed,
+        out,
+        args.predictions,
+        thresholds=thresholds,
+        box_format=args.box_format,
+        normalized=args.normalized,
+        warn=lambda line: print(f"vgpi eval: warning: {line}", file=sys.stderr),
     )
     print(format_results(results))
     print(Path(out) / "results.json")
@@ -256,28 +280,44 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from vgpi.formats import hf
 
     table = hf.read_instructions(args.path, args.config)
-    scenes = hf.read_scenes(args.path, with_images=args.format == "ofa", with_depth=False)
+    scenes = hf.read_scenes(args.path, with_images=True, with_depth=False)
     if args.format == "ofa":
         from vgpi.formats.ofa import write_ofa_tsv
 
         write_ofa_tsv(args.out, table, lambda k: scenes[k].read_image_bytes())
     else:
-        from vgpi.formats.coco import write_coco_json
+        from vgpi.formats.coco import write_refer
 
-        write_coco_json(args.out, table, scenes, hf.split_name(args.config))
+        write_refer(args.out, table, scenes, hf.split_name(args.config), not args.no_place)
     print(args.out)
     return 0
 
 
+def _thresholds(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise SystemExit(f"vgpi eval: --iou takes numbers like 0.5,0.7, got {text!r}") from None
+    if not values or not all(0.0 < v < 1.0 for v in values):
+        raise SystemExit(f"vgpi eval: --iou thresholds must lie in (0, 1), got {text!r}")
+    return tuple(dict.fromkeys((0.5, *values)))
+
+
 def make_parser() -> argparse.ArgumentParser:
+    from vgpi.eval.metrics import SCORING_HELP, SCORING_MODES
+
     parser = argparse.ArgumentParser(
         prog="vgpi", description="Build, validate and score VGPI visual-grounding splits."
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the full traceback behind an error line"
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add(name: str, help_text: str):
+        text = help_text.replace("%", "%%")  # argparse formats help with %
         return sub.add_parser(
-            name, help=help_text, description=help_text, epilog=f"example: {EXAMPLES[name]}"
+            name, help=text, description=text, epilog=f"example: {EXAMPLES[name]}"
         )
 
     p = add("build", "Build a versioned dataset folder (Hugging Face parquet + card + manifest).")
@@ -317,7 +357,28 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data", type=Path, required=True, help="a built dataset folder")
     p.add_argument("--split", default="test-h,test-r,test-e", help="comma-separated configs")
-    p.add_argument("--scoring", default="paper", choices=("paper", "official", "ofa"))
+    p.add_argument(
+        "--scoring",
+        default="paper",
+        choices=SCORING_MODES,
+        help="; ".join(f"{k}: {v}" for k, v in SCORING_HELP.items()).replace("%", "%%"),
+    )
+    p.add_argument(
+        "--iou",
+        default="0.5",
+        help="comma-separated IoU thresholds, e.g. 0.5,0.6,0.7,0.8,0.9 (the official script's)",
+    )
+    p.add_argument(
+        "--box-format",
+        default="xyxy",
+        choices=("xyxy", "xywh", "cxcywh"),
+        help="--predictions: how the boxes are written",
+    )
+    p.add_argument(
+        "--normalized",
+        action="store_true",
+        help="--predictions: boxes are fractions of the image width and height",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--tag",
@@ -439,8 +500,14 @@ def make_parser() -> argparse.ArgumentParser:
     p = add("export", "Write one config as OFA TSV (official 5 columns) or COCO-style refs JSON.")
     p.add_argument("path", type=Path)
     p.add_argument("--config", required=True, help="test-h, test-r, test-e, train-env1, ...")
-    p.add_argument("--format", choices=("ofa", "coco"), required=True)
+    p.add_argument(
+        "--format",
+        choices=("ofa", "coco"),
+        required=True,
+        help="ofa: one TSV file; coco: a folder of instances.json, refs.json and images/ (refer API layout)",
+    )
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--no-place", action="store_true", help="coco: leave place instructions out")
     p.set_defaults(func=_cmd_export)
     return parser
 
@@ -452,6 +519,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except VgpiError as exc:
+        if args.debug:
+            import traceback
+
+            traceback.print_exception(exc.__cause__ or exc)
         print(f"vgpi {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -55,6 +55,10 @@ class ChecksumError(ValidationError):
     """A file's sha256 or row count does not match the manifest."""
 
 
+class ModelError(VgpiError):
+    """A user's model raised, or answered something that is not one box per instruction."""
+
+
 class UnknownNameError(VgpiError, KeyError):
     """A name looked up in a registry is unknown; the message lists close and known names."""
 

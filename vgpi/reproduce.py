@@ -158,11 +158,6 @@ def reproduce(
         get_pt, set_pt = str(run / f"get_step{last}.pt"), str(run / f"set_step{last}.pt")
         pairs += [(get_pt, "rule"), (get_pt, set_pt)]
     replayed = run_replay(pairs, data, "test-e", out / "replay")
-    for row, (pick, place) in zip(replayed["rows"][1:], pairs):
-        row["pick_model"] = f"GET {Path(pick).parent.name} ({Path(pick).stem})"
-        row["place_model"] = (
-            "rule" if place == "rule" else f"SET {Path(place).parent.name} ({Path(place).stem})"
-        )
     written["table3_md"] = str(
         _write(out / "tables" / "table3.md", online_table(replayed["rows"], "markdown"))
     )

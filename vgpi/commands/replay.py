@@ -40,13 +40,16 @@ def run_replay(
     rows, last = [], []
     for pick_spec, place_spec, is_zero in todo:
         pick_model, pick_meta = _load(pick_spec, config.seed)
-        place_model = None if place_spec == "rule" else _load(place_spec, config.seed)[0]
+        place_model, place_meta = (
+            (None, {"label": "rule"}) if place_spec == "rule" else _load(place_spec, config.seed)
+        )
         last = replay(pick_model, place_model, table, scenes, config)
-        name = "rule" if place_model is None else Path(place_spec).name
         rows.append(
             {
-                "pick_model": pick_meta["name"],
-                "place_model": name,
+                "pick_model": pick_meta.get("label", pick_meta["name"]),
+                "place_model": place_meta.get("label", place_meta.get("name")),
+                "pick_model_sha256": pick_meta.get("sha256"),
+                "place_model_sha256": place_meta.get("sha256"),
                 "zero_shot": is_zero,
                 **rates(last),
             }

@@ -20,7 +20,7 @@ def format_box(box: np.ndarray) -> str:
 def write_ofa_tsv(
     path: str | Path, table: InstructionTable, image_bytes: Callable[[str], bytes]
 ) -> Path:
-    """Write `table` as an OFA visual-grounding TSV (as the official `pth2tsv.py` does); atomic."""
+    """Write `table` as an OFA visual-grounding TSV (the columns of the official `pth2tsv.py`); atomic."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     cache: dict[str, str] = {}
@@ -31,7 +31,8 @@ def write_ofa_tsv(
             if b64 is None:
                 b64 = cache[image_id] = base64.b64encode(image_bytes(image_id)).decode("ascii")
             text = " ".join(str(table.text[i]).split())  # no tabs or newlines inside a column
-            stem = image_id.rsplit("/", 1)[-1]
-            f.write(f"{i}\t{stem}\t{text}\t{format_box(table.box[i])}\t{b64}\n")
+            # column 0 is vgpi's uid, so OFA's results (`uniq_id`) join back with `vgpi eval
+            # --predictions`; the image id keeps the build's namespace (test-h/0000)
+            f.write(f"{table.uid[i]}\t{image_id}\t{text}\t{format_box(table.box[i])}\t{b64}\n")
     os.replace(tmp, path)
     return path

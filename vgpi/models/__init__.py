@@ -7,6 +7,7 @@ A checkpoint is a plain dict saved with `torch.save`: `architecture`, `config`, 
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,9 +29,17 @@ def load_checkpoint(path: str | Path) -> tuple[object, dict]:
 
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "weights_only" in str(exc) or "Unsupported global" in str(exc):
+            raise VgpiError(
+                f"{path}: a pickled Python object (torch.save(model)); vgpi never unpickles code. "
+                "Save torch.jit.script(model).save(path), a torch.export program (.pt2), or a "
+                "vgpi checkpoint"
+            ) from None
+        raise VgpiError(f"{path}: not a model file vgpi reads (unpickling failed)") from None
     except Exception as exc:
         raise VgpiError(
-            f"{path}: not a vgpi checkpoint or TorchScript file ({type(exc).__name__}: {exc})"
+            f"{path}: not a vgpi checkpoint, TorchScript or torch.export file ({type(exc).__name__})"
         ) from None
     if not isinstance(ckpt, dict) or "architecture" not in ckpt:
         raise VgpiError(f"{path}: not a vgpi checkpoint (no `architecture` key)")

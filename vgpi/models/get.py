@@ -279,6 +279,13 @@ class Grounder:
         self._image_cache: dict[str, torch.Tensor] = {}
         self._text_cache: dict[str, torch.Tensor] = {}
 
+    needs_proposals = True
+
+    def prepare(self, texts: list[str]) -> None:
+        """Encode every distinct instruction of a run at once (large batches across images)."""
+        if self.config.text_encoder == "minilm":
+            self._minilm_tokens(list(dict.fromkeys(texts)))
+
     def _minilm_tokens(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         missing = list(dict.fromkeys(t for t in texts if t not in self._text_cache))
         if missing:
