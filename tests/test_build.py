@@ -120,7 +120,10 @@ def _corrupt_train_image(src: Path) -> None:
 
 
 BAD_INPUTS = {
-    "corrupt train image": (_corrupt_train_image, "ENV1_train/0001.png: not a decodable image"),
+    "corrupt train image": (
+        _corrupt_train_image,
+        "ENV1_train/0001.png: not a decodable PNG or JPEG",
+    ),
     "truncated line": (_tsv_edit(1, _truncate), "Test-H.tsv: record line 2"),
     "wrong column count": (
         _tsv_edit(2, lambda c: [*c, "extra"]),
@@ -132,7 +135,7 @@ BAD_INPUTS = {
     ),
     "not an image": (
         _tsv_edit(0, _set(4, base64.b64encode(b"hello world").decode())),
-        "Test-H.tsv: record line 1: image: not a decodable image",
+        "Test-H.tsv: record line 1: image: not a decodable PNG or JPEG",
     ),
     "box outside": (
         _tsv_edit(3, _set(3, "300,10,400,20")),

@@ -39,21 +39,66 @@ class DecodedImage:
     sha256: str
 
 
+IMAGE_FORMATS = ("PNG", "JPEG")  # what the release uses; Pillow is never asked to try others
+IMAGE_ERRORS = (
+    UnidentifiedImageError,
+    OSError,
+    SyntaxError,
+    ValueError,
+    Image.DecompressionBombError,
+)
+
+
 def decode_image(data: bytes) -> DecodedImage:
-    """Decode an encoded image fully (so truncation is caught); raise ValueError if it is not one."""
+    """Decode a PNG or JPEG fully (so truncation is caught); raise ValueError if it is not one."""
     try:
-        with Image.open(io.BytesIO(data)) as im:
+        with Image.open(io.BytesIO(data), formats=IMAGE_FORMATS) as im:
             im.load()
             width, height = im.size
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise ValueError(f"not a decodable image ({exc})") from None
+    except Image.DecompressionBombError:
+        raise ValueError("image is too large (a decompression bomb?)") from None
+    except IMAGE_ERRORS as exc:
+        raise ValueError(f"not a decodable PNG or JPEG ({type(exc).__name__})") from None
     return DecodedImage(data, width, height, hashlib.sha256(data).hexdigest())
 
 
 def image_size(path: Path) -> tuple[int, int]:
-    """(width, height) from the image header, without decoding the pixels."""
-    with Image.open(path) as im:
-        return im.size
+    """(width, height) from a PNG or JPEG header, without decoding the pixels."""
+    with open_regular(path) as f, Image.open(f, formats=IMAGE_FORMATS) as im:
+        w, h = im.size
+    if w * h > (Image.MAX_IMAGE_PIXELS or 1 << 62):
+        raise Image.DecompressionBombError(f"{w} x {h} pixels")
+    return w, h
+
+
+def open_regular(path: Path):
+    """Open a regular file for reading; a folder, FIFO or device is refused (a FIFO would hang)."""
+    import os
+    import stat
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise OSError(f"cannot read ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise IsADirectoryError(f"{path} is not a regular file") from None
+    return open(path, "rb")
+
+
+def safe_child(folder: Path, name: str) -> Path | None:
+    """`folder / name` when `name` is a plain relative file name that stays inside `folder`
+    (symbolic links included); None for NUL bytes, absolute paths, `..` or links that leave."""
+    if not name or "\x00" in name or Path(name).is_absolute() or ".." in Path(name).parts:
+        return None
+    path = folder / name
+    try:
+        if not path.resolve().is_relative_to(folder.resolve()):
+            return None
+    except (OSError, ValueError, RuntimeError):
+        return None
+    return path
 
 
 def _parse_box(text: str) -> np.ndarray:
@@ -79,9 +124,16 @@ def read_refexp_tsv(
     scenes: dict[str, Scene] = {}
     decoded: dict[str, DecodedImage] = {}
     seen: set[str] = set()
-    with open(path, encoding="utf-8", newline="") as f:
-        for lineno, line in enumerate(f, 1):
-            line = line.rstrip("\r\n")
+    with open_regular(path) as f:
+        for lineno, raw in enumerate(f, 1):
+            try:
+                line = raw.decode("utf-8").rstrip("\r\n")
+            except UnicodeDecodeError as exc:
+                raise_or_collect(
+                    Problem(fname, f"line {lineno}", f"not UTF-8 text (byte {exc.start})"),
+                    problems,
+                )
+                continue
             if not line.strip():
                 continue
             cols = line.split("\t")
@@ -209,10 +261,21 @@ def read_sample_list(
             )
             continue
         file_name = file_name.strip()
+        if safe_child(image_dir, file_name) is None:
+            raise_or_collect(
+                Problem(
+                    fname,
+                    i,
+                    f"file name {short_repr(file_name)} leaves {image_dir.name}/ "
+                    "(absolute, '..', a NUL byte or a link outside); refused",
+                ),
+                problems,
+            )
+            continue
         try:
             b = np.asarray(box, np.float32).reshape(4)
-        except (ValueError, TypeError):
-            raise_or_collect(Problem(fname, i, f"box {box!r} is not 4 numbers"), problems)
+        except (ValueError, TypeError, OverflowError, RecursionError):
+            raise_or_collect(Problem(fname, i, f"box {short_repr(box)} is not 4 numbers"), problems)
             continue
         if not text.strip():
             raise_or_collect(Problem(fname, i, "instruction is empty"), problems)
@@ -223,8 +286,8 @@ def read_sample_list(
                 sizes[file_name] = image_size(img)
             except FileNotFoundError:
                 sizes[file_name] = None
-            except (UnidentifiedImageError, OSError):
-                raise_or_collect(Problem(str(img), None, "not a decodable image"), problems)
+            except IMAGE_ERRORS as exc:
+                raise_or_collect(Problem(str(img), None, _image_problem(exc)), problems)
                 sizes[file_name] = None
                 undecodable.add(file_name)
                 continue
@@ -291,18 +354,49 @@ def read_detections(
         )
     out: dict[str, Detections] = {}
     for file_name, dets in obj.items():
-        key = str(file_name).strip()
+        key = short_repr(file_name, 80) if not isinstance(file_name, str) else file_name.strip()
         try:
+            if not isinstance(dets, list):
+                raise TypeError(f"expected a list of detections, got {type(dets).__name__}")
             out[key] = _parse_detections(dets, attribute_vocab)
-        except (ValueError, TypeError, IndexError) as exc:
-            raise_or_collect(Problem(fname, key, f"bad detection list: {exc}"), problems)
+        except (ValueError, TypeError, IndexError, KeyError, OverflowError, RecursionError) as exc:
+            msg = str(exc) if isinstance(exc, ValueError) else type(exc).__name__
+            raise_or_collect(
+                Problem(
+                    fname,
+                    key,
+                    f"bad detection list: {msg[:200]} (each is [class, [x1, y1, x2, y2, conf]])",
+                ),
+                problems,
+            )
     return out
+
+
+def short_repr(value: object, limit: int = 60) -> str:
+    """A repr for an error line: never longer than `limit`, never recursing without bound."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _image_problem(exc: BaseException) -> str:
+    if isinstance(exc, Image.DecompressionBombError):
+        return "image is too large (a decompression bomb?); refused"
+    if isinstance(exc, IsADirectoryError):
+        return "not a regular file; refused"
+    return "not a decodable PNG or JPEG"
 
 
 def _parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detections:
     if not dets:
         return Detections.empty()
-    labels = [str(d[0]) for d in dets]
+    if not all(isinstance(d, (list, tuple)) and len(d) >= 2 for d in dets):
+        raise ValueError("a detection is not a list")
+    if not all(isinstance(d[0], str) for d in dets):
+        raise ValueError("a class name is not a string")
+    labels = [d[0] for d in dets]
     arr = np.array([d[1][:5] for d in dets], np.float32)
     if arr.ndim != 2 or arr.shape[1] != 5:
         raise ValueError("each detection needs [class, [x1, y1, x2, y2, conf]]")
@@ -341,10 +435,15 @@ def read_image_folder(
     scenes = []
     for p in sorted(folder.iterdir()):
         if p.suffix.lower() in IMAGE_SUFFIXES:
+            if safe_child(folder, p.name) is None:
+                raise_or_collect(
+                    Problem(str(p), None, "a link that leaves the folder; refused"), problems
+                )
+                continue
             try:
                 w, h = image_size(p)
-            except (UnidentifiedImageError, OSError):
-                raise_or_collect(Problem(str(p), None, "not a decodable image"), problems)
+            except IMAGE_ERRORS as exc:
+                raise_or_collect(Problem(str(p), None, _image_problem(exc)), problems)
                 continue
             scenes.append(
                 Scene(f"{subset}/{p.stem}", environment, w, h, image_path=str(p), subset=subset)

@@ -1,10 +1,15 @@
-"""Safe, fast reading of `.pth` files that hold only lists, dicts, strings and numbers.
+"""Safe, fast reading of `.pth` files that hold lists, dicts, strings, numbers and numpy arrays.
 
 Files from the official release come from strangers, and a plain unpickle runs their code. This
-reader refuses every import and persistent id, so nothing but plain data can come out of it. It
-reads torch's legacy format (five pickles in a row) and the zip format (`data.pkl` inside) in a
-few milliseconds without importing torch; a file that holds tensors falls back to
-`torch.load(weights_only=True)`, torch's own restricted loader.
+reader refuses every import but numpy's array reconstruction (`numpy.core.multiarray._reconstruct`,
+`numpy.ndarray`, `numpy.dtype`, `numpy.core.multiarray.scalar`: what the official attribute
+extractor's float32 score rows need, the same entries torch's own weights_only allowlist has) and
+`_codecs.encode`, which protocol 2 uses for their raw bytes) and
+every persistent id, so nothing but plain data can come out of it. Before unpickling, a pre-scan
+(`pickle_guard`) bounds what the pickle may build (objects, nesting, memo, text) and a zip's
+inflated size, so inert bombs fail fast too. It reads torch's legacy format (five pickles in a
+row) and the zip format (`data.pkl` inside) without importing torch; a file that holds tensors
+falls back to `torch.load(weights_only=True)`, torch's own restricted loader.
 """
 
 from __future__ import annotations
@@ -16,9 +21,21 @@ from pathlib import Path
 from typing import Any
 
 from vgpi.errors import FormatError, UnsafeFileError
+from vgpi.formats.pickle_guard import PickleLimitError, scan
 
 _LEGACY_MAGIC = 0x1950A86A20F9469CFC6C
-_TORCH_MODULES = ("torch", "collections", "numpy")  # what torch itself may need for tensors
+_TORCH_MODULES = ("torch", "collections")  # what torch itself may need for tensors
+MAX_INFLATED = 256 << 20  # the largest official pickle is ~20 MB
+# numpy's array and scalar reconstruction: builds arrays from bytes, calls nothing else
+_NUMPY_ALLOWED = {
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
+    ("_codecs", "encode"),  # protocol 2 stores an array's raw bytes as encode(text, "latin1")
+}
 
 
 class _RefusedGlobal(pickle.UnpicklingError):
@@ -31,15 +48,50 @@ class _PlainDataUnpickler(pickle.Unpickler):
     """An unpickler that builds only built-in containers and scalars."""
 
     def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in _NUMPY_ALLOWED:
+            import numpy as np
+
+            if module == "_codecs":
+                import codecs
+
+                return codecs.encode
+            if name == "ndarray":
+                return np.ndarray
+            if name == "dtype":
+                return np.dtype
+            core = getattr(np, "_core", None) or np.core
+            return getattr(core.multiarray, name)
         raise _RefusedGlobal(module, name)
 
     def persistent_load(self, pid: Any) -> Any:
         raise _RefusedGlobal("torch", "persistent storage")
 
 
-def _load_plain(stream: io.BufferedIOBase, count: int) -> list[Any]:
-    unpickler = _PlainDataUnpickler(stream)
-    return [unpickler.load() for _ in range(count)]
+def _load_plain(data: bytes, pos: int, count: int) -> tuple[list[Any], int]:
+    """`count` pickles from `pos`, each scanned for limits first; and the offset after them."""
+    out = []
+    for _ in range(count):
+        end = scan(data, pos)
+        stream = io.BytesIO(data)
+        stream.seek(pos)
+        out.append(_plain(_PlainDataUnpickler(stream).load()))
+        pos = end
+    return out, pos
+
+
+def _plain(obj: Any) -> Any:
+    """numpy arrays and scalars as lists and Python numbers (depth is bounded by the scan)."""
+    if type(obj) in (list, tuple):
+        return type(obj)(_plain(v) for v in obj) if any(_needs(v) for v in obj) else obj
+    if type(obj) is dict:
+        return {k: _plain(v) for k, v in obj.items()} if any(map(_needs, obj.values())) else obj
+    if hasattr(obj, "tolist") and type(obj).__module__ == "numpy":
+        return obj.tolist()
+    return obj
+
+
+def _needs(v: Any) -> bool:
+    return type(v) in (list, tuple, dict) or type(v).__module__ == "numpy"
 
 
 def load_pth(path: str | Path) -> Any:
@@ -52,17 +104,30 @@ def load_pth(path: str | Path) -> Any:
     try:
         if zipfile.is_zipfile(io.BytesIO(data)):
             with zipfile.ZipFile(io.BytesIO(data)) as zf:
-                names = [n for n in zf.namelist() if n.endswith("/data.pkl") or n == "data.pkl"]
-                if not names:
+                infos = [
+                    i
+                    for i in zf.infolist()
+                    if i.filename.endswith("/data.pkl") or i.filename == "data.pkl"
+                ]
+                if not infos:
                     raise FormatError(
                         str(path), None, "zip archive without data.pkl: not a torch file"
                     )
-                return _load_plain(io.BytesIO(zf.read(names[0])), 1)[0]
-        stream = io.BytesIO(data)
-        first = _load_plain(stream, 1)[0]
+                if infos[0].file_size > MAX_INFLATED:
+                    raise FormatError(
+                        str(path),
+                        None,
+                        f"data.pkl inflates to {infos[0].file_size >> 20} MiB; refused (limit {MAX_INFLATED >> 20} MiB)",
+                    )
+                with zf.open(infos[0]) as f:
+                    inner = f.read(MAX_INFLATED + 1)
+                if len(inner) > MAX_INFLATED:
+                    raise FormatError(str(path), None, "data.pkl inflates past the limit; refused")
+                return _load_plain(inner, 0, 1)[0][0]
+        (first,), pos = _load_plain(data, 0, 1)
         if first != _LEGACY_MAGIC:
             return first  # a plain pickle (pickle.dump), not torch's legacy layout
-        _protocol, _sys_info, obj, _keys = _load_plain(stream, 4)
+        (_protocol, _sys_info, obj, _keys), _ = _load_plain(data, pos, 4)
         return obj
     except _RefusedGlobal as refused:
         if refused.module.split(".")[0] in _TORCH_MODULES:
@@ -71,13 +136,19 @@ def load_pth(path: str | Path) -> Any:
             str(path),
             None,
             f"refused: the pickle asks to import {refused.module}.{refused.name}; "
-            "only plain lists, dicts, strings and numbers are read (nothing was run)",
+            "only plain lists, dicts, strings, numbers and numpy arrays are read (nothing was run)",
         ) from None
+    except PickleLimitError as exc:
+        if str(exc).startswith(("malformed", "unknown opcode")):
+            raise FormatError(str(path), None, f"not a readable pickle/.pth file ({exc})") from None
+        raise FormatError(str(path), None, f"refused: {exc}") from None
     except FormatError:
         raise
+    except (RecursionError, MemoryError) as exc:
+        raise FormatError(str(path), None, f"refused: {type(exc).__name__} while reading") from None
     except Exception as exc:  # any unpickling failure means the file is not a pickle we can read
         raise FormatError(
-            str(path), None, f"not a readable pickle/.pth file ({type(exc).__name__}: {exc})"
+            str(path), None, f"not a readable pickle/.pth file ({type(exc).__name__})"
         ) from None
 
 
@@ -87,8 +158,9 @@ def _load_with_torch(path: Path) -> Any:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
+        first = str(exc).strip().splitlines()[-1][:200] if str(exc).strip() else type(exc).__name__
         raise UnsafeFileError(
-            str(path), None, f"torch.load(weights_only=True) refused the file: {exc}"
+            str(path), None, f"refused by torch's restricted loader (nothing was run): {first}"
         ) from None
     return _tensors_to_lists(obj)
 
