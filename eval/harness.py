@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from vgpi import __version__
+from vgpi.atomic import atomic_path, write_text
 from vgpi.errors import ModelError, VgpiError
 from vgpi.eval.baselines import GroundingModel
 from vgpi.eval.metrics import exact_ci, invalid_boxes, is_correct, precision, sample_iou
@@ -125,14 +126,44 @@ def check_answer(out: object, n_texts: int, where: str) -> np.ndarray:
     return arr
 
 
+class _Timeout(Exception):
+    pass
+
+
+@contextmanager
+def _deadline(seconds: float | None, where: str):
+    """Raise ModelError when the block runs past `seconds` (SIGALRM: Unix, main thread)."""
+    import signal
+    import threading
+
+    if not seconds or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expire(signum: int, frame: object) -> None:
+        raise _Timeout
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    except _Timeout:
+        raise ModelError(f"{where}: no answer within {seconds:g} s (--timeout)") from None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 def predict_split(
     model: GroundingModel,
     table: InstructionTable,
     scenes: dict[str, Scene],
     progress: str | None = None,
     split: str = "",
+    timeout: float | None = None,
 ) -> np.ndarray:
-    """The model's box for every row, one `predict` call per image (float64, NaN where none)."""
+    """The model's box for every row, one `predict` call per image (float64, NaN where none);
+    with `timeout`, an image whose answer takes longer is one clear error."""
     from tqdm.auto import tqdm
 
     pred = np.full((len(table), 4), np.nan, np.float64)
@@ -154,7 +185,8 @@ def predict_split(
             f"model {model.name}, split {split or '?'}, image {ids[a]} (uid {table.uid[rows[0]]})"
         )
         try:
-            out = model.predict(scene, [str(t) for t in table.text[rows]])
+            with _deadline(timeout, where):
+                out = model.predict(scene, [str(t) for t in table.text[rows]])
         except VgpiError:
             raise
         except Exception as exc:
@@ -224,14 +256,9 @@ class Results:
         out_dir.mkdir(parents=True, exist_ok=True)
         for s in samples or []:
             path = out_dir / f"samples_{s.split}.parquet"
-            tmp = path.with_name(path.name + ".tmp")
-            s.to_pandas().to_parquet(tmp, index=False)
-            os.replace(tmp, path)
-        path = out_dir / "results.json"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
-        return path
+            with atomic_path(path) as tmp:
+                s.to_pandas().to_parquet(tmp, index=False)
+        return write_text(out_dir / "results.json", json.dumps(self.to_dict(), indent=2) + "\n")
 
 
 MAX_LINE = 1 << 20  # a prediction line is ~100 bytes; refuse anything over 1 MiB

@@ -88,14 +88,14 @@ def precision(correct: np.ndarray, mode: str = "paper") -> float:
 def exact_ci(correct: np.ndarray, mode: str = "paper", level: float = 0.95) -> tuple[float, float]:
     """Clopper-Pearson interval of the hit rate (valid at 0 and N hits, unlike a percentile
     bootstrap), on the scale of `precision` (x N / (N - 1) for `official`)."""
-    from scipy.stats import beta
+    from scipy.special import betaincinv  # the Beta quantile; scipy.stats costs 2 s to import
 
     n, k = len(correct), int(np.sum(correct))
     if n == 0:
         return (float("nan"), float("nan"))
     a = 1 - level
-    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    lo = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, a / 2))
+    hi = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1 - a / 2))
     scale = n / _denominator(n, mode)
     return lo * scale, hi * scale
 

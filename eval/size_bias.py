@@ -135,7 +135,6 @@ def plot(results: list[SizeBias], path: str | Path) -> Path:
 def write_json(results: list[SizeBias], path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps([r.to_dict() for r in results], indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    from vgpi.atomic import write_text
+
+    return write_text(path, json.dumps([r.to_dict() for r in results], indent=2) + "\n")

@@ -182,7 +182,11 @@ def test_bad_input_gets_one_clear_line_and_no_output(
     mutate(src)
     out = tmp_path / "out" / "vgpi"
     assert main(["build", "--source", str(src), "--out", str(out)]) != 0
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [
+        line
+        for line in capsys.readouterr().err.strip().splitlines()
+        if not line.startswith("vgpi build: found")  # which release files were read
+    ]
     if case == "missing Test-E image":  # two records use the image: one line each, under a count
         assert err[0].endswith("2 problems found:") and "record 3" in err[2]
         err = err[1:2]

@@ -106,3 +106,8 @@ def test_validate_compares_the_card_with_the_shards(sim_built: Path, tmp_path: P
     m["fingerprint"] = "0" * 64
     (bad / "manifest.json").write_text(json.dumps(m))
     assert any("fingerprint" in str(p) for p in validate_folder(bad))
+
+
+def test_column_constants_match_the_features() -> None:
+    assert tuple(hf.features("train")) == hf.INSTRUCTION_COLUMNS
+    assert tuple(hf.features("scenes")) == hf.SCENE_COLUMNS

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 from vgpi import __version__
@@ -64,9 +65,9 @@ def write_dataset(inputs: BuildInputs, out: str | Path, version: str = DATASET_V
     from vgpi.validate import validate_folder
 
     out = Path(out)
-    if out.exists() and not (out / hf.MANIFEST).is_file() and any(out.iterdir()):
-        raise VgpiError(f"{out}: exists and is not a vgpi dataset folder; choose another --out")
+    check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
@@ -99,18 +100,87 @@ def write_dataset(inputs: BuildInputs, out: str | Path, version: str = DATASET_V
             "files": files,
             "fingerprint": hf.fingerprint(files),
         }
-        (tmp / hf.MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         # VGPI-Sim is made by vgpi (MIT); the official release names no license
         license_id = "mit" if inputs.source_kind == "sim" else "other"
         hf.write_card(tmp, shards, f"{inputs.name} {version}", inputs.card_body, license_id)
+        manifest["card_sha256"] = hf.sha256_file(tmp / "README.md")
+        (tmp / hf.MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         problems = validate_folder(tmp)
         if problems:
-            raise ValidationError(problems)
+            raise ValidationError([_from_temporary(p, tmp, out, inputs) for p in problems])
         _swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def _from_temporary(problem: Problem, tmp: Path, out: Path, inputs: BuildInputs) -> Problem:
+    """A problem found in the temporary folder, named by its source file where there is one
+    (a corrupt image is the user's file, not a shard they will never see)."""
+    import re
+
+    m = re.search(r"\((.+)\)$", str(problem.record or ""))
+    if m:
+        scene = next((s for s in inputs.scenes if s.image_id == m.group(1)), None)
+        if scene is not None and scene.image_path:
+            return Problem(scene.image_path, None, problem.message)
+    return Problem(problem.file.replace(str(tmp), str(out)), problem.record, problem.message)
+
+
+VGPI_TOP_LEVEL = {hf.MANIFEST, "README.md"}
+
+
+def check_target(out: Path) -> None:
+    """Refuse an --out that is a file or a link, or a folder holding files vgpi did not write
+    (a build replaces its folder whole, so it never deletes anything of the user's)."""
+    if out.is_symlink():
+        raise VgpiError(f"{out}: is a symbolic link; give the real folder as --out")
+    if out.exists() and not out.is_dir():
+        raise VgpiError(f"{out}: exists and is not a folder; choose another --out")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    manifest_path = out / hf.MANIFEST
+    if not manifest_path.is_file():
+        raise VgpiError(f"{out}: exists and is not a vgpi dataset folder; choose another --out")
+    try:
+        listed = set(hf.read_manifest(out).get("files", {})) | VGPI_TOP_LEVEL
+    except VgpiError:
+        raise VgpiError(
+            f"{out}: its manifest is unreadable; remove the folder or choose another --out"
+        ) from None
+    for p in sorted(out.rglob("*")):
+        rel = str(p.relative_to(out)).replace("\\", "/")
+        if p.is_dir() and not p.is_symlink():
+            continue
+        if rel not in listed:
+            raise VgpiError(
+                f"{out}: holds {rel}, which vgpi did not write; remove it or choose another --out "
+                "(a build replaces the whole folder)"
+            )
+
+
+def remove_stale_temporaries(out: Path) -> None:
+    """Remove `.OUT.tmp-PID` / `.OUT.old-PID` folders left by builds that were killed."""
+    import re
+
+    pattern = re.compile(rf"^\.{re.escape(out.name)}\.(tmp|old)-(\d+)$")
+    for p in out.parent.iterdir() if out.parent.is_dir() else []:
+        m = pattern.match(p.name)
+        if m and p.is_dir() and not p.is_symlink() and not _alive(int(m.group(2))):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _swap_into_place(tmp: Path, out: Path) -> None:
@@ -124,11 +194,14 @@ def _swap_into_place(tmp: Path, out: Path) -> None:
 
 
 def build_official(
-    source: str | Path, out: str | Path | None = None, version: str = DATASET_VERSION
+    source: str | Path,
+    out: str | Path | None = None,
+    version: str = DATASET_VERSION,
+    log: Callable[[str], None] | None = None,
 ) -> Path:
     """`vgpi build --source DIR`: read, report every problem of the source, write and validate."""
     problems: list[Problem] = []
-    inputs = read_official_source(source, problems)
+    inputs = read_official_source(source, problems, log)
     if problems:
         raise ValidationError(problems)
     target = Path(out) if out is not None else default_home() / f"vgpi-{version}"

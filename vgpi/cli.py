@@ -23,6 +23,26 @@ EXAMPLES = {
 }
 
 
+def _scale(text: str) -> float:
+    """--scale: a finite number in (0, 100]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (0 < value <= 100):  # also refuses nan and inf
+        raise argparse.ArgumentTypeError(f"must lie in (0, 100], got {text!r}")
+    return value
+
+
+def _version(text: str) -> str:
+    """--version: X.Y.Z (semantic versioning, as `datasets` and the manifest expect)."""
+    import re
+
+    if not re.fullmatch(r"\d+\.\d+\.\d+", text):
+        raise argparse.ArgumentTypeError(f"must look like 1.0.0, got {text!r}")
+    return text
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     if args.source is None:
         from vgpi.sim import SIM_VERSION, build_sim
@@ -31,7 +51,12 @@ def _cmd_build(args: argparse.Namespace) -> int:
     else:
         from vgpi.build import DATASET_VERSION, build_official
 
-        out = build_official(args.source, args.out, args.version or DATASET_VERSION)
+        out = build_official(
+            args.source,
+            args.out,
+            args.version or DATASET_VERSION,
+            log=lambda m: print(f"vgpi build: {m}", file=sys.stderr),
+        )
     print(out)
     return 0
 
@@ -138,6 +163,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         box_format=args.box_format,
         normalized=args.normalized,
         warn=lambda line: print(f"vgpi eval: warning: {line}", file=sys.stderr),
+        timeout=args.timeout,
     )
     print(format_results(results))
     print(Path(out) / "results.json")
@@ -172,11 +198,9 @@ def _cmd_table(args: argparse.Namespace) -> int:
         rows = [row for r in results for row in r.get("rows", [])]
         text = online_table(rows, args.format)
     if args.out:
-        import os
+        from vgpi.atomic import write_text
 
-        tmp = args.out.with_name(args.out.name + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, args.out)
+        write_text(args.out, text)
     print(text, end="")
     return 0
 
@@ -259,9 +283,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from vgpi.validate import validate_path
 
     problems = validate_path(args.path)
-    for p in problems:
-        print(p, file=sys.stderr)
     if problems:
+        print_problems([str(p) for p in problems], args.problems_file)
         print(f"{args.path}: {len(problems)} problem(s)", file=sys.stderr)
         return 1
     print(f"{args.path}: ok")
@@ -325,9 +348,16 @@ def make_parser() -> argparse.ArgumentParser:
         "--source", type=Path, help="folder of the official VGPI release (default: build VGPI-Sim)"
     )
     p.add_argument("--out", type=Path, help="output folder (default: $VGPI_HOME or ./vgpi-data)")
-    p.add_argument("--version", help="dataset version X.Y.Z written into the manifest")
+    p.add_argument(
+        "--version", type=_version, help="dataset version X.Y.Z written into the manifest"
+    )
     p.add_argument("--seed", type=int, default=0, help="VGPI-Sim: the seed of every scene")
-    p.add_argument("--scale", type=float, default=1.0, help="VGPI-Sim: multiply every split's size")
+    p.add_argument(
+        "--scale", type=_scale, default=1.0, help="VGPI-Sim: multiply every split's size (0, 100]"
+    )
+    p.add_argument(
+        "--problems-file", type=Path, help="write every problem found here (the screen shows 50)"
+    )
     p.set_defaults(func=_cmd_build)
 
     p = add("generate", "Generate pick and place instructions from detections (GVCCI or PseudoQ).")
@@ -380,6 +410,11 @@ def make_parser() -> argparse.ArgumentParser:
         help="--predictions: boxes are fractions of the image width and height",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--timeout",
+        type=float,
+        help="seconds one image's predict call may take before eval stops with an error",
+    )
     p.add_argument(
         "--tag",
         action="append",
@@ -487,6 +522,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = add("validate", "Check a built folder or an official release folder; list every problem.")
     p.add_argument("path", type=Path)
+    p.add_argument(
+        "--problems-file", type=Path, help="write every problem found here (the screen shows 50)"
+    )
     p.set_defaults(func=_cmd_validate)
 
     p = add("info", "Rows per config, objects per image, instruction lengths, box areas.")
@@ -512,12 +550,46 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SHOWN_PROBLEMS = 50
+
+
+def print_problems(lines: list[str], problems_file: Path | None = None) -> None:
+    """The first 50 problem lines on stderr, a count of the rest, every one in `problems_file`."""
+    for line in lines[:SHOWN_PROBLEMS]:
+        print(line, file=sys.stderr)
+    if problems_file is not None:
+        from vgpi.atomic import write_text
+
+        write_text(problems_file, "".join(line + "\n" for line in lines))
+    if len(lines) > SHOWN_PROBLEMS:
+        where = f"all in {problems_file}" if problems_file else "--problems-file FILE lists all"
+        print(f"... and {len(lines) - SHOWN_PROBLEMS} more ({where})", file=sys.stderr)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM ends vgpi as Ctrl-C does: temporaries are removed on the way out."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
-    from vgpi.errors import VgpiError
+    import signal
+
+    from vgpi.errors import ValidationError, VgpiError
 
     args = make_parser().parse_args(argv)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
+    except ValidationError as exc:
+        if len(exc.problems) == 1:
+            print(f"vgpi {args.command}: error: {exc.problems[0]}", file=sys.stderr)
+        else:
+            print(
+                f"vgpi {args.command}: error: {len(exc.problems)} problems found:", file=sys.stderr
+            )
+            print_problems([str(p) for p in exc.problems], getattr(args, "problems_file", None))
+        return 2
     except VgpiError as exc:
         if args.debug:
             import traceback
@@ -525,6 +597,16 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exception(exc.__cause__ or exc)
         print(f"vgpi {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `vgpi info | head`
+        return 141
+    except OSError as exc:  # full disk, read-only folder, busy file: one line, no traceback
+        if args.debug:
+            import traceback
+
+            traceback.print_exception(exc)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vgpi {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 

@@ -46,9 +46,11 @@ class ValidationError(VgpiError):
         self.problems = list(problems)
         if len(self.problems) == 1:
             super().__init__(str(self.problems[0]))
-        else:
-            lines = "\n".join(str(p) for p in self.problems)
-            super().__init__(f"{len(self.problems)} problems found:\n{lines}")
+        else:  # the message stays bounded; the CLI prints the list (50 lines and a count)
+            lines = "\n".join(str(p) for p in self.problems[:50])
+            more = len(self.problems) - 50
+            tail = f"\n... and {more} more" if more > 0 else ""
+            super().__init__(f"{len(self.problems)} problems found:\n{lines}{tail}")
 
 
 class ChecksumError(ValidationError):

@@ -32,13 +32,11 @@ def loop_settings(quick: bool, seed: int, text_encoder: str = "minilm") -> LoopC
 
 
 def _write(path: Path, text: str) -> Path:
-    import os
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    from vgpi.atomic import write_text
+
+    return write_text(path, text)
 
 
 def reproduce(

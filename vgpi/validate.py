@@ -49,11 +49,17 @@ def validate_folder(folder: str | Path) -> list[Problem]:
     problems: list[Problem] = []
     try:
         manifest = hf.read_manifest(folder)
-    except (OSError, ValueError) as exc:
-        return [Problem(str(folder / hf.MANIFEST), None, f"unreadable manifest: {exc}")]
+    except VgpiError as exc:
+        return [Problem(str(folder / hf.MANIFEST), None, str(exc))]
 
     for rel, meta in sorted(manifest.get("files", {}).items()):
         p = folder / rel
+        if Path(rel).is_absolute() or ".." in Path(rel).parts:
+            problems.append(Problem(str(folder / hf.MANIFEST), rel, "a file outside the folder"))
+            continue
+        if not isinstance(meta, dict) or not {"sha256", "rows"} <= set(meta):
+            problems.append(Problem(str(folder / hf.MANIFEST), rel, "needs sha256 and rows"))
+            continue
         if not p.is_file():
             problems.append(Problem(str(p), None, "listed in the manifest but missing"))
             continue
@@ -167,6 +173,10 @@ def _check_card(folder: Path, manifest: dict) -> list[Problem]:
                         f"(columns {actual.names} vs {expected.names})",
                     )
                 )
+    if "card_sha256" in manifest and hf.sha256_file(readme) != manifest["card_sha256"]:
+        problems.append(
+            Problem(str(readme), None, "sha256 differs from the manifest (card changed?)")
+        )
     files = manifest.get("files", {})
     if manifest.get("fingerprint") != hf.fingerprint(files):
         problems.append(

@@ -98,6 +98,7 @@ def run_eval(
     box_format: str = "xyxy",
     normalized: bool = False,
     warn: Callable[[str], None] | None = None,
+    timeout: float | None = None,
 ) -> tuple[Results, list[SplitScores]]:
     """Predict (or read predictions), score each split, and write results.json + samples parquet."""
     tables, scenes, dataset = load_splits(data, splits)
@@ -128,6 +129,7 @@ def run_eval(
                 scenes,
                 progress=f"{model.name} on {split}" if progress else None,
                 split=split,
+                timeout=timeout,
             )
         for line in prediction_warnings(pred, split):
             results.warnings.append(line)

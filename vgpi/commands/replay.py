@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +69,9 @@ def run_replay(
         out.mkdir(parents=True, exist_ok=True)
         summary["failure_figures"] = [str(p) for p in failure_figures(last, scenes, out)]
         summary["episodes"] = [_episode_dict(r) for r in last]
-        tmp = out / "results.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, out / "results.json")
+        from vgpi.atomic import write_text
+
+        write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 

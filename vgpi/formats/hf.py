@@ -36,6 +36,18 @@ def split_name(config: str) -> str:
     return "train"
 
 
+# the column names of `features("train")` and `features("scenes")`, without importing datasets
+INSTRUCTION_COLUMNS = (
+    "uid", "image_id", "action", "instruction", "box", "reference_box", "preposition",
+    "generator", "generator_version", "template", "target_instance", "place_region",
+)  # fmt: skip
+SCENE_COLUMNS = (
+    "image_id", "environment", "subset", "width", "height", "image", "image_sha256",
+    "detections", "attribute_detections", "depth_png", "instance_png", "intrinsics",
+    "camera_pose", "objects",
+)  # fmt: skip
+
+
 def config_kind(config: str) -> str:
     """The table kind of a config: `scenes`, `test` (images embedded: test-* and val) or `train`."""
     if config == SCENES:
@@ -395,8 +407,26 @@ def write_card(
 
 
 def read_manifest(folder: str | Path) -> dict:
-    with open(Path(folder) / MANIFEST, encoding="utf-8") as f:
-        return json.load(f)
+    """The manifest of a built folder; one clear error when it is missing or malformed."""
+    from vgpi.errors import VgpiError
+
+    path = Path(folder) / MANIFEST
+    if not Path(folder).is_dir():
+        raise VgpiError(f"{folder}: no such folder")
+    try:
+        with open(path, encoding="utf-8") as f:
+            manifest = json.load(f)
+    except FileNotFoundError:
+        raise VgpiError(
+            f"{folder}: not a built dataset folder (no {MANIFEST}); run vgpi build"
+        ) from None
+    except (OSError, ValueError) as exc:
+        raise VgpiError(f"{path}: unreadable manifest ({type(exc).__name__})") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("configs"), dict):
+        raise VgpiError(f"{path}: malformed manifest (no `configs` mapping)")
+    if not isinstance(manifest.get("files", {}), dict):
+        raise VgpiError(f"{path}: malformed manifest (`files` is not a mapping)")
+    return manifest
 
 
 def _boxes_from_column(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
@@ -438,8 +468,14 @@ def instructions_from_arrow(table: pa.Table) -> InstructionTable:
 
 def read_instructions(folder: str | Path, config: str) -> InstructionTable:
     """The instructions of one config of a built folder."""
+    from vgpi.errors import VgpiError
+
+    known = read_manifest(folder)["configs"]
+    if config not in known or config == SCENES:
+        names = ", ".join(sorted(c for c in known if c != SCENES))
+        raise VgpiError(f"{folder}: no instruction config {config!r}; it has {names}")
     split = split_name(config)
-    columns = [c for c in features("train")]
+    columns = list(INSTRUCTION_COLUMNS)
     return instructions_from_arrow(
         pq.read_table(Path(folder) / shard_path(config, split), columns=columns)
     )
@@ -504,7 +540,7 @@ def read_scenes(
     manifest = read_manifest(folder)
     columns = [
         c
-        for c in features("scenes")
+        for c in SCENE_COLUMNS
         if (with_images or c != "image") and (with_depth or c not in ("depth_png", "instance_png"))
     ]
     wanted = None if image_ids is None else pa.array(sorted(set(image_ids)), pa.string())

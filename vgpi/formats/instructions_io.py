@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from vgpi.atomic import atomic_path
 from vgpi.errors import VgpiError
 from vgpi.model import InstructionTable
 
@@ -38,35 +37,41 @@ def write_instructions(table: InstructionTable, path: str | Path, uid_prefix: st
         from vgpi.formats.pth import save_pth
 
         return save_pth(official_records(table), path)
-    tmp = path.with_name(path.name + ".tmp")
-    if suffix == ".parquet":
-        import pyarrow.parquet as pq
+    with atomic_path(path) as tmp:
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
 
-        from vgpi.formats.hf import instruction_arrow
+            from vgpi.formats.hf import instruction_arrow
 
-        pq.write_table(
-            instruction_arrow(table, uid_prefix=uid_prefix, hf_metadata=False),
-            tmp,
-            compression="zstd",
-        )
-    else:
-        with open(tmp, "w", encoding="utf-8") as f:
-            ref = table.reference_box
-            for i in range(len(table)):
-                row = {
-                    "uid": f"{uid_prefix}{table.uid[i]}",
-                    "image_id": str(table.image_id[i]),
-                    "action": str(table.action[i]),
-                    "instruction": str(table.text[i]),
-                    "box": [round(float(v), 3) for v in table.box[i]],
-                    "reference_box": None
-                    if np.isnan(ref[i]).any()
-                    else [round(float(v), 3) for v in ref[i]],
-                    "preposition": str(table.preposition[i]),
-                    "generator": str(table.generator[i]),
-                    "generator_version": str(table.generator_version[i]),
-                    "template": str(table.template[i]),
-                }
-                f.write(json.dumps(row) + "\n")
-    os.replace(tmp, path)
+            pq.write_table(
+                instruction_arrow(table, uid_prefix=uid_prefix, hf_metadata=False),
+                tmp,
+                compression="zstd",
+            )
+        else:
+            _write_jsonl(table, tmp, uid_prefix)
     return path
+
+
+def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
+    """One JSON object a line, written by pandas' vectorised JSON encoder (not row by row)."""
+    import pandas as pd
+
+    ref = np.round(table.reference_box.astype(np.float64), 3)
+    no_ref = np.isnan(ref).any(1)
+    refs = [None if n else r for n, r in zip(no_ref.tolist(), ref.tolist())]
+    frame = pd.DataFrame(
+        {
+            "uid": [f"{uid_prefix}{u}" for u in table.uid.tolist()],
+            "image_id": table.image_id.astype(str),
+            "action": table.action.astype(str),
+            "instruction": table.text.astype(str),
+            "box": np.round(table.box.astype(np.float64), 3).tolist(),
+            "reference_box": refs,
+            "preposition": table.preposition.astype(str),
+            "generator": table.generator.astype(str),
+            "generator_version": table.generator_version.astype(str),
+            "template": table.template.astype(str),
+        }
+    )
+    frame.to_json(path, orient="records", lines=True, force_ascii=False, double_precision=3)

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import base64
-import os
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from vgpi.atomic import atomic_path
 from vgpi.model import InstructionTable
 
 
@@ -22,9 +22,8 @@ def write_ofa_tsv(
 ) -> Path:
     """Write `table` as an OFA visual-grounding TSV (the columns of the official `pth2tsv.py`); atomic."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     cache: dict[str, str] = {}
-    with open(tmp, "w", encoding="utf-8", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
         for i in range(len(table)):
             image_id = table.image_id[i]
             b64 = cache.get(image_id)
@@ -34,5 +33,4 @@ def write_ofa_tsv(
             # column 0 is vgpi's uid, so OFA's results (`uniq_id`) join back with `vgpi eval
             # --predictions`; the image id keeps the build's namespace (test-h/0000)
             f.write(f"{table.uid[i]}\t{image_id}\t{text}\t{format_box(table.box[i])}\t{b64}\n")
-    os.replace(tmp, path)
     return path

@@ -178,7 +178,6 @@ def _tensors_to_lists(obj: Any) -> Any:
 def save_pth(obj: Any, path: str | Path) -> Path:
     """Write plain data in torch's legacy `.pth` layout (what `torch.load` and the official
     scripts read), without importing torch; atomic."""
-    import os
 
     path = Path(path)
     buf = io.BytesIO()
@@ -189,7 +188,6 @@ def save_pth(obj: Any, path: str | Path) -> Path:
     }
     for part in (_LEGACY_MAGIC, 1001, sys_info, obj, []):
         pickle.dump(part, buf, protocol=2)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, path)
-    return path
+    from vgpi.atomic import write_bytes
+
+    return write_bytes(path, buf.getvalue())
