@@ -129,10 +129,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     splits = [s for s in args.split.split(",") if s]
     thresholds = _thresholds(args.iou)
     if args.predictions is not None:
+        from vgpi.errors import VgpiError
         from vgpi.formats.hf import sha256_file
 
+        if args.predictions.is_dir():
+            raise VgpiError(f"{args.predictions}: is a folder, not a predictions file")
         if not args.predictions.is_file():
-            raise SystemExit(f"vgpi eval: {args.predictions}: no such file")
+            raise VgpiError(f"{args.predictions}: no such file")
         model, meta = (
             None,
             {

@@ -21,8 +21,6 @@ def load_splits(
     """The instructions of each split, the scenes they use (with depth if asked), and the dataset's
     identity; with `verify`, the shards read are checked against the manifest's sha256 first."""
     data = Path(data)
-    if not (data / hf.MANIFEST).is_file():
-        raise VgpiError(f"{data}: not a built dataset folder (no {hf.MANIFEST}); run vgpi build")
     manifest = hf.read_manifest(data)
     for split in splits:
         if split not in manifest["configs"] or split == hf.SCENES:

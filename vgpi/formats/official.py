@@ -360,7 +360,7 @@ def read_detections(
                 raise TypeError(f"expected a list of detections, got {type(dets).__name__}")
             out[key] = _parse_detections(dets, attribute_vocab)
         except (ValueError, TypeError, IndexError, KeyError, OverflowError, RecursionError) as exc:
-            msg = str(exc) if isinstance(exc, ValueError) else type(exc).__name__
+            msg = str(exc) if type(exc) in (ValueError, TypeError) else type(exc).__name__
             raise_or_collect(
                 Problem(
                     fname,
@@ -397,7 +397,8 @@ def _parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detectio
     if not all(isinstance(d[0], str) for d in dets):
         raise ValueError("a class name is not a string")
     labels = [d[0] for d in dets]
-    arr = np.array([d[1][:5] for d in dets], np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):  # too large for float32: caught below
+        arr = np.array([d[1][:5] for d in dets], np.float32)
     if arr.ndim != 2 or arr.shape[1] != 5:
         raise ValueError("each detection needs [class, [x1, y1, x2, y2, conf]]")
     if not np.isfinite(arr).all():

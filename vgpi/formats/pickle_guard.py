@@ -175,8 +175,10 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
                 raise fail("malformed pickle: truncated")
             node = memo.get(data[pos])
             pos += 1
-            if node is None or node[2]:
-                raise fail("a memo reference that is not a stored plain value")
+            if node is None:
+                raise fail("memo index was never stored")
+            if node[2]:
+                raise fail("a container is referenced twice (never in a VGPI file)")
             objects += node[0]
             stack.append(node)
             continue
@@ -197,8 +199,10 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
         if code == 0x6A:  # LONG_BINGET
             node = memo.get(int.from_bytes(data[pos : pos + 4], "little"))
             pos += 4
-            if node is None or node[2]:
-                raise fail("a memo reference that is not a stored plain value")
+            if node is None:
+                raise fail("memo index was never stored")
+            if node[2]:
+                raise fail("a container is referenced twice (never in a VGPI file)")
             objects += node[0]
             stack.append(node)
             continue
@@ -209,8 +213,10 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
             if not stack:
                 raise fail("malformed pickle: nothing to append to")
             add(stack[-1], items)
-            if objects > MAX_OBJECTS or stack[-1][1] > MAX_DEPTH or text > MAX_BYTES:
-                raise fail("over a limit (objects, depth or text)")
+            if objects > MAX_OBJECTS:
+                raise fail(f"over {MAX_OBJECTS:,} objects")
+            if stack[-1][1] > MAX_DEPTH:
+                raise fail(f"nested deeper than {MAX_DEPTH} levels")
             continue
         if code == 0x47:  # BINFLOAT
             pos += 8

@@ -247,6 +247,14 @@ def _place(env: EnvSpec, things, obj_of, picked, rng: np.random.Generator) -> di
     return None
 
 
+def _quiet_worker() -> None:
+    """Workers leave signals to the parent: a stopped build ends without their tracebacks."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _job(args: tuple[SplitSpec, int, int, int]) -> SimScene:
     return make_scene(*args)
 
@@ -280,7 +288,7 @@ def build_split_scenes(
     if workers > 1 and len(jobs) > 4:
         import multiprocessing as mp
 
-        with mp.get_context("fork").Pool(workers) as pool:
+        with mp.get_context("fork").Pool(workers, initializer=_quiet_worker) as pool:
             results = list(
                 tqdm(
                     pool.imap(_job, jobs, chunksize=4),
