@@ -80,6 +80,7 @@ class GvcciConfig:
     vertical_px: tuple[float, float] = (45.0, 120.0)  # |dx|, |dy| limits for in front of / behind
     max_per_image: int | None = None
     seed: int = 0
+    drop_ambiguous: bool = False  # drop expressions that also fit another object (see `ambiguous`)
 
 
 @dataclass
@@ -97,6 +98,24 @@ class _Expressions:
         self.obj.extend(objs)
         self.text.extend(texts)
         self.template.extend([template] * len(texts))
+
+    def select(self, keep: np.ndarray) -> _Expressions:
+        idx = np.flatnonzero(keep).tolist()
+        return _Expressions(
+            [self.obj[i] for i in idx], [self.text[i] for i in idx], [self.template[i] for i in idx]
+        )
+
+
+def ambiguous(objs: Objects, ex: _Expressions) -> np.ndarray:
+    """Expressions whose text the generator also produced for another object of the same image:
+    a referring expression that fits several objects is a wrong training label."""
+    if not ex.obj:
+        return np.zeros(0, bool)
+    import pandas as pd
+
+    frame = pd.DataFrame({"image": objs.image[np.asarray(ex.obj)], "text": ex.text, "obj": ex.obj})
+    distinct = frame.groupby(["image", "text"], sort=False)["obj"].transform("nunique")
+    return distinct.to_numpy() > 1
 
 
 def _group_rank(keys: np.ndarray, values: np.ndarray):
@@ -267,6 +286,8 @@ def generate(scenes: Sequence[SceneInput], config: GvcciConfig | None = None) ->
     config = config or GvcciConfig()
     objs = preprocess(scenes, config.preprocess)
     ex = expressions(objs, config)
+    if config.drop_ambiguous:
+        ex = ex.select(~ambiguous(objs, ex))
     return assemble(
         objs,
         ex,

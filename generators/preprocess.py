@@ -64,6 +64,33 @@ class Objects:
     def __len__(self) -> int:
         return len(self.boxes)
 
+    def select(self, keep: np.ndarray) -> Objects:
+        """The objects where `keep` is true (a boolean mask or indices), in their order."""
+        return Objects(
+            self.image[keep],
+            self.image_ids,
+            self.sizes,
+            self.boxes[keep],
+            self.scores[keep],
+            self.labels[keep],
+            self.attributes[keep],
+        )
+
+
+def top_n_per_image(
+    image: np.ndarray, scores: np.ndarray, n: int, eligible: np.ndarray | None = None
+) -> np.ndarray:
+    """Mask of the `n` highest-scoring eligible objects of each image."""
+    eligible = np.ones(len(image), bool) if eligible is None else eligible
+    out = np.zeros(len(image), bool)
+    idx = np.flatnonzero(eligible)
+    if len(idx) == 0:
+        return out
+    order = idx[np.lexsort((-scores[idx], image[idx]))]
+    starts = np.searchsorted(image[order], image[order], side="left")
+    out[order[np.arange(len(order)) - starts < n]] = True
+    return out
+
 
 def _flatten(scenes: Sequence[SceneInput], attr: bool = False):
     dets = [(s.attribute_detections if attr else s.detections) for s in scenes]
@@ -155,11 +182,7 @@ def preprocess(scenes: Sequence[SceneInput], config: PreprocessConfig) -> Object
         a[keep] for a in (image, boxes, scores, labels, attrs, ascores)
     )
     if config.top_n is not None and len(boxes):
-        order = np.lexsort((-scores, image))
-        rank = np.empty(len(order), np.int64)
-        starts = np.searchsorted(image[order], image[order], side="left")
-        rank[order] = np.arange(len(order)) - starts
-        keep = rank < config.top_n
+        keep = top_n_per_image(image, scores, config.top_n)
         image, boxes, scores, labels, attrs, ascores = (
             a[keep] for a in (image, boxes, scores, labels, attrs, ascores)
         )

@@ -1,8 +1,10 @@
 """The PseudoQ baseline generator (Jiang et al., CVPR 2022), as its published generator does it.
 
 Per image: every class kept (no class filter), boxes under 1/64 of the image dropped, overlaps
-removed (IoU > 0.4, the lower score goes), the top 3 objects by score, attributes with score
-> 0.3. Spatial words from the box centre relative to same-class objects and to the image:
+removed (IoU > 0.4, the lower score goes), attributes with score > 0.3; spatial words computed
+among all objects of a class; then the top 3 objects by score become targets (never people or
+clothes: `people_clothes_classes.txt`). Spatial words from the box centre relative to same-class
+objects and to the image:
 left / right / middle / center, top / bottom, and front / behind from the box-area ratio.
 Templates: `{noun}`, `{noun} {rel}`, `{noun} on the {left|right}`, `{noun} in the
 {front|behind|middle|center}`, `{rel} {noun}`, where noun is `{attr} {class}` or `{class}`.
@@ -11,24 +13,37 @@ As in the GVCCI paper's comparison, every other module is the same as GVCCI's: t
 commands are added, and place instructions are built the same way from its expressions.
 
 Differences from the published script (`pseudo_sample_generation/pseudo_query_generation.py`):
-the people/clothes templates are left out (no people on a tabletop); the "top" test for
-middle objects uses a quarter of the image height (the script compares y with a quarter of the
-width); no random subsample of 10 per image unless `max_per_image` is set.
+
+1. the people/clothes templates are left out (no people on a tabletop), so people never fill the
+   top-3 slots the script gives them first; the class list of people and clothes is vgpi's own;
+2. the "top" test for middle objects uses a quarter of the image height (the script compares y
+   with a quarter of the width);
+3. no random subsample of 10 per image unless `max_per_image` is set;
+4. repeated spatial words of one object give one expression each (the script repeats them);
+5. the same pick commands and place construction as GVCCI's (the GVCCI paper's comparison).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from vgpi.boxes import box_area, box_centers
-from vgpi.generators.gvcci import PlaceConfig, _Expressions, _group_rank, assemble
-from vgpi.generators.preprocess import Objects, PreprocessConfig, SceneInput, preprocess
+from vgpi.generators.gvcci import PlaceConfig, _Expressions, _group_rank, ambiguous, assemble
+from vgpi.generators.preprocess import (
+    Objects,
+    PreprocessConfig,
+    SceneInput,
+    load_class_list,
+    preprocess,
+    top_n_per_image,
+)
 from vgpi.model import InstructionTable
 
-VERSION = "1.0.0"
+VERSION = "1.1.0"  # 1.1: spatial words before the top-3 selection; no people / clothes targets
+PEOPLE_CLOTHES = "people_clothes_classes.txt"
 
 
 @dataclass(frozen=True)
@@ -51,6 +66,7 @@ class PseudoqConfig:
     area_ratio: tuple[float, float] = (0.4, 0.8)
     max_per_image: int | None = None
     seed: int = 0
+    drop_ambiguous: bool = False
 
 
 def spatial_words(objs: Objects, config: PseudoqConfig) -> list[list[str]]:
@@ -107,10 +123,12 @@ def spatial_words(objs: Objects, config: PseudoqConfig) -> list[list[str]]:
     return words
 
 
-def expressions(objs: Objects, config: PseudoqConfig) -> _Expressions:
-    """PseudoQ's templates for every kept object."""
+def expressions(
+    objs: Objects, config: PseudoqConfig, words: list[list[str]] | None = None
+) -> _Expressions:
+    """PseudoQ's templates for every kept object (spatial `words` per object, if computed)."""
     ex = _Expressions()
-    for k, rels in enumerate(spatial_words(objs, config)):
+    for k, rels in enumerate(spatial_words(objs, config) if words is None else words):
         a, c = objs.attributes[k], objs.labels[k]
         noun = f"{a} {c}" if a else c
         ex.add(k, noun, "noun")
@@ -127,10 +145,24 @@ def expressions(objs: Objects, config: PseudoqConfig) -> _Expressions:
 def generate(scenes: Sequence[SceneInput], config: PseudoqConfig | None = None) -> InstructionTable:
     """PseudoQ pick (and, as in the paper's comparison, place) instructions for every image."""
     config = config or PseudoqConfig()
-    objs = preprocess(scenes, config.preprocess)
+    # as the published generator: spatial words among ALL detected objects of a class, then the
+    # top n objects (never people or clothes, which have templates of their own there)
+    objs = preprocess(scenes, replace(config.preprocess, top_n=None))
+    words = spatial_words(objs, config)
+    eligible = ~np.isin(objs.labels.astype(str), sorted(load_class_list(PEOPLE_CLOTHES)))
+    keep = (
+        eligible
+        if config.preprocess.top_n is None
+        else top_n_per_image(objs.image, objs.scores, config.preprocess.top_n, eligible)
+    )
+    objs = objs.select(keep)
+    words = [w for w, k in zip(words, keep) if k]
+    ex = expressions(objs, config, words)
+    if config.drop_ambiguous:
+        ex = ex.select(~ambiguous(objs, ex))
     return assemble(
         objs,
-        expressions(objs, config),
+        ex,
         config.pick_commands,
         config.place,
         "pseudoq",

@@ -12,11 +12,15 @@ from vgpi.model import InstructionTable
 
 @dataclass(frozen=True)
 class Generator:
-    """A named instruction generator and its version (written into every row it makes)."""
+    """A named instruction generator and its version (written into every row it makes).
+
+    `generate(scenes, **options)`; `in_build`: whether `vgpi build` runs it for the train configs
+    (the official reference modes need files vgpi does not ship)."""
 
     name: str
     version: str
-    generate: Callable[[Sequence[SceneInput]], InstructionTable]
+    generate: Callable[..., InstructionTable]
+    in_build: bool = True
 
 
 _REGISTRY: dict[str, Generator] = {}
@@ -38,15 +42,56 @@ def get_generator(name: str) -> Generator:
         raise UnknownNameError("generator", name, _REGISTRY) from None
 
 
-def generator_names() -> list[str]:
-    return sorted(_REGISTRY)
+def generator_names(in_build: bool = False) -> list[str]:
+    """Every registered name (only those `vgpi build` runs, with `in_build`)."""
+    return sorted(n for n, g in _REGISTRY.items() if g.in_build or not in_build)
+
+
+def _gvcci(
+    scenes: Sequence[SceneInput], drop_ambiguous: bool = False, **_: object
+) -> InstructionTable:
+    from dataclasses import replace
+
+    from vgpi.generators import gvcci
+
+    return gvcci.generate(scenes, replace(gvcci.GvcciConfig(), drop_ambiguous=drop_ambiguous))
+
+
+def _pseudoq(
+    scenes: Sequence[SceneInput], drop_ambiguous: bool = False, **_: object
+) -> InstructionTable:
+    from dataclasses import replace
+
+    from vgpi.generators import pseudoq
+
+    return pseudoq.generate(scenes, replace(pseudoq.PseudoqConfig(), drop_ambiguous=drop_ambiguous))
+
+
+def _gvcci_official(
+    scenes: Sequence[SceneInput],
+    class_list: str | None = None,
+    sample_per_image: int | None = None,
+    **_: object,
+) -> InstructionTable:
+    from vgpi.generators import official
+
+    if class_list is None:
+        raise VgpiError(
+            "gvcci-official needs --class-list non_filtering_classes.txt (the official "
+            "repository's instruction_generation/data/statistic/non_filtering_classes.txt)"
+        )
+    classes = official.read_official_class_list(class_list)
+    return official.generate(
+        scenes, official.OfficialConfig(classes=classes, sample_per_image=sample_per_image)
+    )
 
 
 def _builtins() -> None:
-    from vgpi.generators import gvcci, pseudoq
+    from vgpi.generators import gvcci, official, pseudoq
 
-    register(Generator("gvcci", gvcci.VERSION, lambda scenes: gvcci.generate(scenes)))
-    register(Generator("pseudoq", pseudoq.VERSION, lambda scenes: pseudoq.generate(scenes)))
+    register(Generator("gvcci", gvcci.VERSION, _gvcci))
+    register(Generator("pseudoq", pseudoq.VERSION, _pseudoq))
+    register(Generator("gvcci-official", official.VERSION, _gvcci_official, in_build=False))
 
 
 _builtins()

@@ -208,7 +208,11 @@ def test_generate_cli_writes_every_format(tmp_path: Path, real_dir: Path) -> Non
             )
             == 0
         )
-    records = torch.load(tmp_path / "g.pth", weights_only=True)
-    assert records[0][1] == "useless placeholder" and len(records[0][2]) == 4
+    get_rows = torch.load(tmp_path / "g_get.pth", weights_only=True)
+    set_rows = torch.load(tmp_path / "g_set.pth", weights_only=True)
+    assert get_rows[0][1] == "useless placeholder" and len(get_rows[0][2]) == 4
+    assert not any(r[3].startswith("place it") for r in get_rows)
+    assert set_rows and all(r[3].startswith("place it") for r in set_rows)
+    assert not (tmp_path / "g.pth").exists()
     first = json.loads((tmp_path / "g.jsonl").read_text().splitlines()[0])
     assert first["generator"] == "pseudoq" and first["uid"].startswith("pseudoq/")

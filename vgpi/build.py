@@ -42,7 +42,7 @@ def generated_train_configs(
             if s.subset == f"{env}-train" and len(s.detections)
         ]
         tables = [existing[config]] if config in existing else []
-        for name in generator_names() if inputs else []:
+        for name in generator_names(in_build=True) if inputs else []:
             gen = get_generator(name)
             tables.append(gen.generate(inputs).with_uid_prefix(f"{config}/{name}/"))
             versions[name] = gen.version

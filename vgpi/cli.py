@@ -62,13 +62,36 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _parse_size(text: str) -> tuple[int, int]:
+    from vgpi.errors import VgpiError
+
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise SystemExit(
-            f"vgpi generate: --image-size must look like 372x216, got {text!r}"
+        raise VgpiError(
+            f"--image-size must look like 372x216 (width x height), got {text!r}"
         ) from None
+    if w <= 0 or h <= 0:
+        raise VgpiError(f"--image-size {text}: width and height must be positive")
     return w, h
+
+
+def _check_boxes_fit(dets: dict, w: int, h: int, path: Path) -> None:
+    """Detections that reach past the stated size mean a wrong (often swapped) --image-size."""
+    import numpy as np
+
+    from vgpi.errors import VgpiError
+
+    boxes = [d.boxes for d in dets.values() if len(d)]
+    if not boxes:
+        return
+    b = np.concatenate(boxes)
+    x, y = float(b[:, 2].max()), float(b[:, 3].max())
+    slack = 1.02  # detectors overshoot the border by a pixel or two
+    if x > w * slack or y > h * slack:
+        hint = " (swapped? width comes first)" if x <= h * slack and y <= w * slack else ""
+        raise VgpiError(
+            f"{path}: boxes reach x = {x:.0f}, y = {y:.0f}, beyond --image-size {w}x{h}{hint}"
+        )
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -95,6 +118,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
         w, h = _parse_size(args.image_size)
         dets = read_detections(args.detections)
+        _check_boxes_fit(dets, w, h, args.detections)
         attrs = {}
         if args.attributes is not None:
             if args.attribute_vocab is None:
@@ -103,13 +127,19 @@ def _cmd_generate(args: argparse.Namespace) -> int:
                 )
             attrs = read_detections(args.attributes, read_attribute_vocab(args.attribute_vocab))
         inputs = [SceneInput(k, w, h, d, attrs.get(k)) for k, d in sorted(dets.items())]
-    table = gen.generate(inputs)
-    out = write_instructions(table, args.out, uid_prefix=f"{gen.name}/")
+    table = gen.generate(
+        inputs,
+        drop_ambiguous=args.drop_ambiguous,
+        class_list=args.class_list,
+        sample_per_image=args.sample_per_image,
+    )
+    outs = write_instructions(table, args.out, uid_prefix=f"{gen.name}/")
     print(
         f"{len(table)} instructions ({int((table.action == 'pick').sum())} pick) from {len(inputs)} images",
         file=sys.stderr,
     )
-    print(out)
+    for out in outs:
+        print(out)
     return 0
 
 
@@ -364,7 +394,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_build)
 
     p = add("generate", "Generate pick and place instructions from detections (GVCCI or PseudoQ).")
-    p.add_argument("--method", default="gvcci", help="a registered generator: gvcci, pseudoq")
+    p.add_argument(
+        "--method",
+        default="gvcci",
+        help="gvcci (paper-faithful, default), pseudoq, or gvcci-official (the official script exactly)",
+    )
     p.add_argument(
         "--detections", type=Path, help="a detection .pth (file_name -> [[class, box+score]])"
     )
@@ -376,7 +410,25 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, help="a built folder: generate from its scenes' detections")
     p.add_argument("--subset", help="with --data: one subset (default: every train subset)")
     p.add_argument(
-        "--out", type=Path, required=True, help=".parquet, .jsonl or .pth (official list format)"
+        "--out",
+        type=Path,
+        required=True,
+        help=".parquet, .jsonl, or .pth: the official list format, as two files NAME_get.pth "
+        "(pick, for GET) and NAME_set.pth (place, for SET) as the official pipeline trains them",
+    )
+    p.add_argument(
+        "--drop-ambiguous",
+        action="store_true",
+        help="leave out expressions the generator also made for another object of the image",
+    )
+    p.add_argument(
+        "--class-list",
+        help="gvcci-official: the official non_filtering_classes.txt (vgpi does not ship it)",
+    )
+    p.add_argument(
+        "--sample-per-image",
+        type=int,
+        help="gvcci-official: the script's random.sample of N per image (seed 777); default all",
     )
     p.set_defaults(func=_cmd_generate)
 

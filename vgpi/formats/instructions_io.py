@@ -24,8 +24,14 @@ def official_records(table: InstructionTable) -> list[list]:
     ]
 
 
-def write_instructions(table: InstructionTable, path: str | Path, uid_prefix: str = "") -> Path:
-    """Write by the file's suffix (.parquet, .jsonl, .pth); atomic."""
+def write_instructions(
+    table: InstructionTable, path: str | Path, uid_prefix: str = ""
+) -> list[Path]:
+    """Write by the file's suffix (.parquet, .jsonl, .pth); atomic; return the files written.
+
+    `.pth` writes the official list format as two files, `NAME_get.pth` (pick rows, for GET)
+    and `NAME_set.pth` (place rows, for SET), since the official pipeline trains the two models
+    from separate files; a table without place rows writes `NAME_get.pth` only."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
@@ -36,7 +42,13 @@ def write_instructions(table: InstructionTable, path: str | Path, uid_prefix: st
     if suffix == ".pth":
         from vgpi.formats.pth import save_pth
 
-        return save_pth(official_records(table), path)
+        written = []
+        for role, action in (("get", "pick"), ("set", "place")):
+            part = table.select(table.action == action)
+            if len(part) or role == "get":
+                target = path.with_name(f"{path.stem}_{role}.pth")
+                written.append(save_pth(official_records(part), target))
+        return written
     with atomic_path(path) as tmp:
         if suffix == ".parquet":
             import pyarrow.parquet as pq
@@ -50,7 +62,7 @@ def write_instructions(table: InstructionTable, path: str | Path, uid_prefix: st
             )
         else:
             _write_jsonl(table, tmp, uid_prefix)
-    return path
+    return [path]
 
 
 def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
