@@ -3,7 +3,6 @@ file, the official attribute files, and the generator options (ambiguity, image 
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -29,12 +28,8 @@ def _scene(
 
 
 def test_official_rows_by_hand() -> None:
-    """Three cups in a row and a bowl: the script's own expressions, counted by hand.
-
-    cups at x-centres 40, 150, 300 (y 100), bowl at (320, 60); classes {cup, bowl}.
-    - relations between objects (|dx| < 120, |dy| < 45, |dx| > |dy|): cup@40 - none; cup@150 -
-      none (110 from 40: next to / on the right side of cup@40); cup@300: none (150 away) ...
-    """
+    """Three cups in a row and a bowl, expressions worked out by hand from the script's rules:
+    cups at x-centres 40, 150, 300 (y 100), a bowl at (320, 60), classes {cup, bowl}."""
     cups = [
         ("cup", [30, 90, 50, 110], 0.9),
         ("cup", [140, 90, 160, 110], 0.8),
