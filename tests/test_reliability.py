@@ -191,7 +191,7 @@ def test_the_guard_accepts_every_real_layout(tmp_path: Path, real_dir: Path) -> 
         p = tmp_path / f"attr-{zip_layout}.pth"
         torch.save(obj, p, _use_new_zipfile_serialization=zip_layout)
         got = load_pth(p)
-        assert got["0000.png"][0][2] == list(range(400))
+        assert np.asarray(got["0000.png"][0][2]).tolist() == list(range(400))
     real = real_dir / "env1" / "ENV1_train_train_pseudo_split0_detection_results.pth"
     assert load_pth(real) == torch.load(real, weights_only=True)
 

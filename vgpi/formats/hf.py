@@ -190,7 +190,7 @@ def instruction_arrow(
             "place_region": _box_array(table.place_region),
         }
     )
-    out = pa.table(cols)
+    out = pa.Table.from_arrays(list(cols.values()), names=list(cols))  # pa.table() imports pandas
     if hf_metadata:
         out = out.cast(features("test" if scenes is not None else "train").arrow_schema)
     return out

@@ -15,8 +15,14 @@ FORMATS = (".parquet", ".jsonl", ".pth")
 
 def official_records(table: InstructionTable) -> list[list]:
     """`[file_name, 'useless placeholder', [x1, y1, x2, y2], instruction, 'useless placeholder']`."""
-    names = [str(i).rsplit("/", 1)[-1] for i in table.image_id.tolist()]
-    names = [n if n.lower().endswith((".png", ".jpg", ".jpeg")) else n + ".png" for n in names]
+
+    def file_name(image_id: str) -> str:
+        name = image_id.rsplit("/", 1)[-1]
+        return name if name.lower().endswith((".png", ".jpg", ".jpeg")) else name + ".png"
+
+    ids, inverse = np.unique(table.image_id.astype(str), return_inverse=True)
+    by_id = [file_name(i) for i in ids.tolist()]
+    names = [by_id[k] for k in inverse.tolist()]
     boxes = table.box.astype(np.float64).tolist()
     return [
         [n, "useless placeholder", b, t, "useless placeholder"]
@@ -66,24 +72,48 @@ def write_instructions(
 
 
 def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
-    """One JSON object a line, written by pandas' vectorised JSON encoder (not row by row)."""
-    import pandas as pd
+    """One JSON object a line, assembled column-wise with Arrow's string kernels (each distinct
+    string is JSON-quoted once by the standard library's C encoder)."""
+    from json.encoder import encode_basestring
 
-    ref = np.round(table.reference_box.astype(np.float64), 3)
-    no_ref = np.isnan(ref).any(1)
-    refs = [None if n else r for n, r in zip(no_ref.tolist(), ref.tolist())]
-    frame = pd.DataFrame(
-        {
-            "uid": [f"{uid_prefix}{u}" for u in table.uid.tolist()],
-            "image_id": table.image_id.astype(str),
-            "action": table.action.astype(str),
-            "instruction": table.text.astype(str),
-            "box": np.round(table.box.astype(np.float64), 3).tolist(),
-            "reference_box": refs,
-            "preposition": table.preposition.astype(str),
-            "generator": table.generator.astype(str),
-            "generator_version": table.generator_version.astype(str),
-            "template": table.template.astype(str),
-        }
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    def quoted(values) -> pa.Array:
+        encoded = pa.array(values, pa.string()).dictionary_encode()
+        words = pa.array(
+            [encode_basestring(v) for v in encoded.dictionary.to_pylist()], pa.string()
+        )
+        return pc.take(words, encoded.indices)
+
+    def numbers(boxes: np.ndarray) -> pa.Array:
+        flat = pc.cast(pa.array(np.round(boxes.astype(np.float64), 3).reshape(-1)), pa.string())
+        parts = [pc.list_element(pa.FixedSizeListArray.from_arrays(flat, 4), k) for k in range(4)]
+        return pc.binary_join_element_wise(
+            "[", parts[0], ", ", parts[1], ", ", parts[2], ", ", parts[3], "]", ""
+        )
+
+    n = len(table)
+    ref = table.reference_box
+    ref_text = pc.if_else(
+        pa.array(np.isnan(ref).any(1)),
+        pa.array(["null"] * n, pa.string()),
+        numbers(np.nan_to_num(ref)),
     )
-    frame.to_json(path, orient="records", lines=True, force_ascii=False, double_precision=3)
+    pieces = [
+        '{"uid": ', quoted([f"{uid_prefix}{u}" for u in table.uid.tolist()]),
+        ', "image_id": ', quoted(table.image_id.tolist()),
+        ', "action": ', quoted(table.action.tolist()),
+        ', "instruction": ', quoted(table.text.tolist()),
+        ', "box": ', numbers(table.box),
+        ', "reference_box": ', ref_text,
+        ', "preposition": ', quoted(table.preposition.tolist()),
+        ', "generator": ', quoted(table.generator.tolist()),
+        ', "generator_version": ', quoted(table.generator_version.tolist()),
+        ', "template": ', quoted(table.template.tolist()),
+        "}\n",
+    ]  # fmt: skip
+    lines = pc.binary_join_element_wise(*pieces, "") if n else pa.array([], pa.string())
+    with open(path, "wb") as f:
+        for chunk in (lines[k : k + 100_000] for k in range(0, n, 100_000)):
+            f.write("".join(chunk.to_pylist()).encode("utf-8"))

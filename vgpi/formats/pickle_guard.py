@@ -155,6 +155,84 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
         code = data[pos]
         pos += 1
         # fast paths for the opcodes that make up nearly all of a VGPI file
+        if code == 0x72:  # LONG_BINPUT
+            idx = int.from_bytes(data[pos : pos + 4], "little")
+            pos += 4
+            if idx > 2 * len(memo) + 1024 or not stack:
+                raise fail(f"memo index {idx} out of line")
+            memo[idx] = stack[-1]
+            continue
+        if code == 0x68:  # BINGET
+            if pos >= end:
+                raise fail("malformed pickle: truncated")
+            node = memo.get(data[pos])
+            pos += 1
+            if node is None:
+                raise fail("memo index was never stored")
+            if node[2]:
+                raise fail("a container is referenced twice (never in a VGPI file)")
+            objects += node[0]
+            stack.append(node)
+            continue
+        if code == 0x47:  # BINFLOAT
+            pos += 8
+            objects += 1
+            stack.append(_LEAF)
+            continue
+        if code == 0x28:  # MARK
+            marks.append(len(stack))
+            continue
+        if code == 0x5D:  # EMPTY_LIST
+            objects += 1
+            stack.append([1, 1, True, False])
+            continue
+        if code == 0x65 and marks:  # APPENDS
+            k = marks.pop()
+            items = stack[k:]
+            del stack[k:]
+            if not stack:
+                raise fail("malformed pickle: nothing to append to")
+            add(stack[-1], items)
+            if objects > MAX_OBJECTS:
+                raise fail(f"over {MAX_OBJECTS:,} objects")
+            if stack[-1][1] > MAX_DEPTH:
+                raise fail(f"nested deeper than {MAX_DEPTH} levels")
+            continue
+        if code == 0x4B:  # BININT1
+            pos += 1
+            objects += 1
+            stack.append(_LEAF)
+            continue
+        if code == 0x52 or code == 0x62:  # REDUCE, BUILD
+            if len(stack) < 2 or (marks and len(stack) - 2 < marks[-1]):
+                raise fail("malformed pickle: stack underflow")
+            b = stack.pop()
+            a = stack.pop()
+            size, depth = seal((a, b))
+            objects += 1
+            stack.append((size, depth, False, False))
+            if depth > MAX_DEPTH:
+                raise fail(f"nested deeper than {MAX_DEPTH} levels")
+            continue
+        if code == 0x85 or code == 0x86 or code == 0x87:  # TUPLE1, TUPLE2, TUPLE3
+            n = code - 0x84
+            if len(stack) < n or (marks and len(stack) - n < marks[-1]):
+                raise fail("malformed pickle: stack underflow")
+            items = stack[-n:]
+            del stack[-n:]
+            size, depth = seal(items)
+            objects += 1
+            stack.append([size, depth, True, False])
+            if depth > MAX_DEPTH:
+                raise fail(f"nested deeper than {MAX_DEPTH} levels")
+            continue
+        if code == 0x58:  # BINUNICODE
+            n = int.from_bytes(data[pos : pos + 4], "little")
+            pos += 4 + n
+            text += n
+            objects += 1
+            stack.append(_LEAF)
+            continue
         if code == 0x8C or code == 0x55 or code == 0x43:  # short strings / bytes
             if pos >= end:
                 raise fail("malformed pickle: truncated")
@@ -170,31 +248,9 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
             memo[data[pos]] = stack[-1]
             pos += 1
             continue
-        if code == 0x68:  # BINGET
-            if pos >= end:
-                raise fail("malformed pickle: truncated")
-            node = memo.get(data[pos])
-            pos += 1
-            if node is None:
-                raise fail("memo index was never stored")
-            if node[2]:
-                raise fail("a container is referenced twice (never in a VGPI file)")
-            objects += node[0]
-            stack.append(node)
-            continue
-        if code == 0x58:  # BINUNICODE
-            n = int.from_bytes(data[pos : pos + 4], "little")
-            pos += 4 + n
-            text += n
+        if code == 0x4E or code == 0x88 or code == 0x89:  # NONE, NEWTRUE, NEWFALSE
             objects += 1
             stack.append(_LEAF)
-            continue
-        if code == 0x72:  # LONG_BINPUT
-            idx = int.from_bytes(data[pos : pos + 4], "little")
-            pos += 4
-            if idx > 2 * len(memo) + 1024 or not stack:
-                raise fail(f"memo index {idx} out of line")
-            memo[idx] = stack[-1]
             continue
         if code == 0x6A:  # LONG_BINGET
             node = memo.get(int.from_bytes(data[pos : pos + 4], "little"))
@@ -205,35 +261,6 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
                 raise fail("a container is referenced twice (never in a VGPI file)")
             objects += node[0]
             stack.append(node)
-            continue
-        if code == 0x65 and marks:  # APPENDS
-            k = marks.pop()
-            items = stack[k:]
-            del stack[k:]
-            if not stack:
-                raise fail("malformed pickle: nothing to append to")
-            add(stack[-1], items)
-            if objects > MAX_OBJECTS:
-                raise fail(f"over {MAX_OBJECTS:,} objects")
-            if stack[-1][1] > MAX_DEPTH:
-                raise fail(f"nested deeper than {MAX_DEPTH} levels")
-            continue
-        if code == 0x47:  # BINFLOAT
-            pos += 8
-            objects += 1
-            stack.append(_LEAF)
-            continue
-        if code == 0x4B:  # BININT1
-            pos += 1
-            objects += 1
-            stack.append(_LEAF)
-            continue
-        if code == 0x5D:  # EMPTY_LIST
-            objects += 1
-            stack.append([1, 1, True, False])
-            continue
-        if code == 0x28:  # MARK
-            marks.append(len(stack))
             continue
         spec = ops.get(code)
         if spec is None:

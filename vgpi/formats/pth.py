@@ -1,4 +1,5 @@
-"""Safe, fast reading of `.pth` files that hold lists, dicts, strings, numbers and numpy arrays.
+"""Safe, fast reading of `.pth` files that hold lists, dicts, strings, numbers and numpy arrays
+(returned as numpy arrays).
 
 Files from the official release come from strangers, and a plain unpickle runs their code. This
 reader refuses every import but numpy's array reconstruction (`numpy.core.multiarray._reconstruct`,
@@ -80,18 +81,9 @@ def _load_plain(data: bytes, pos: int, count: int) -> tuple[list[Any], int]:
 
 
 def _plain(obj: Any) -> Any:
-    """numpy arrays and scalars as lists and Python numbers (depth is bounded by the scan)."""
-    if type(obj) in (list, tuple):
-        return type(obj)(_plain(v) for v in obj) if any(_needs(v) for v in obj) else obj
-    if type(obj) is dict:
-        return {k: _plain(v) for k, v in obj.items()} if any(map(_needs, obj.values())) else obj
-    if hasattr(obj, "tolist") and type(obj).__module__ == "numpy":
-        return obj.tolist()
+    """numpy scalars as Python numbers; numpy arrays stay arrays (the readers take them as they
+    are, and a list of 400 floats per object costs a second on an attribute file)."""
     return obj
-
-
-def _needs(v: Any) -> bool:
-    return type(v) in (list, tuple, dict) or type(v).__module__ == "numpy"
 
 
 def load_pth(path: str | Path) -> Any:
