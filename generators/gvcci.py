@@ -10,20 +10,35 @@ a command plus an expression; place instructions are `place it` + a preposition 
 of a reference object, whose box, shifted by the preposition, is the target (B~).
 
 Deviations from the official script (`instruction_generation/generate_instructions.py`), where
-it does not do what the paper says:
+it does not do what the paper says, each with its effect on the 540 real ENV1 detection sets
+(`python benchmarks/generators_real.py`; `gvcci-official` is the script itself: 160,476 pick rows):
 
-1. every object gets its table location (the script gives one only to the last object of a class);
-2. same-category-and-attribute relations are computed (the script resets its grouping dict inside
+1. the class list is vgpi's own `manipulable_classes.txt` (manipulable Visual Genome classes;
+   the official list keeps `table`, `desk`, `shirt` and drops e.g. `cap`, `candle`, `book`):
+   with the official list 161,068 pick rows instead of 179,092, and through the cross-class
+   overlap removal some official objects are replaced by a near-identical box of an added class
+   (27 real cups by `cap`);
+2. attributes: each object takes the best-overlapping attribute detection of its class (IoU >
+   0.5, score > 0.4), without first removing overlapping attribute detections; the script
+   removes them (IoU > 0.4) and then takes the last match (no real attribute file was published:
+   the difference is measured only on synthetic ones, see docs/findings.md);
+3. every object gets its table location (the script gives one only to the last object of a class);
+4. same-category-and-attribute relations are computed (the script resets its grouping dict inside
    the loop so they never fire, and would index the wrong dict if they did);
-3. "left"/"right" are added once for classes of exactly three objects (the script adds them three times);
-4. the bare-noun template `{c}` is generated for objects without an attribute (commented out there);
-5. `top_n` is honoured (the script always keeps 100);
-6. "behind" is written "behind" (the script writes "behind of");
-7. place instructions are generated (the script writes pick expressions only), with the shift rule
-   of the official robot code (`PlaceConfig`);
-8. identical (image, box, text) rows are removed (repeats of an expression for one object);
-9. no random subsample of 10 per image unless `max_per_image` is set (the paper's counts, 97,448
-   GET for 540 images, imply the full set).
+5. "left"/"right" are added once for classes of exactly three objects (the script adds them three times);
+6. the bare-noun template `{c}` is generated for objects without an attribute (commented out there);
+7. `top_n` is honoured (the script always keeps 100);
+8. "in behind" / "behind" instead of "behind of";
+9. place instructions are generated (the script writes pick expressions only): the paper's
+   relation terms and the reference box moved by its own size (`PlaceConfig`, `vgpi.place`);
+10. identical (image, box, text) rows are removed (repeats of an expression for one object);
+11. no random subsample of 10 per image unless `max_per_image` is set. What the paper's run
+    used is not known: it reports 97,448 GET for ENV1; the official full set is 160,476 rows and
+    the official notebook prints 170,712.
+
+`drop_ambiguous` (off by default, `vgpi generate --drop-ambiguous`) leaves out expressions that
+the generator also makes for another object of the image: 23.8% of the default's pick texts,
+19.3% of the official script's (98,204 pick rows remain).
 """
 
 from __future__ import annotations
@@ -33,7 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vgpi.boxes import box_area, box_centers, clip_boxes, shift_boxes
+from vgpi.boxes import box_area, box_centers, clip_boxes
 from vgpi.generators.preprocess import (
     Objects,
     PreprocessConfig,
@@ -42,24 +57,33 @@ from vgpi.generators.preprocess import (
     preprocess,
 )
 from vgpi.model import InstructionTable
+from vgpi.place import official_shift, shift_box_by_size
 
 VERSION = "1.0.0"
 
-# the official robot code's place offsets at 640 x 480, image y down: (dx, dy) as image fractions
-PLACE_SHIFTS: dict[str, tuple[float, float]] = {
-    "on the left side of": (-100 / 640, 50 / 480),
-    "on the right side of": (100 / 640, 50 / 480),
-    "in front of": (0.0, 100 / 480),
-    "behind": (0.0, -100 / 480),
+# the paper's relation terms and the side each names (vgpi.place holds the geometry)
+PLACE_PREPOSITIONS: dict[str, str] = {
+    "on the left side of": "left",
+    "on the right side of": "right",
+    "in front of": "front",
+    "in behind": "behind",
 }
 
 
 @dataclass(frozen=True)
 class PlaceConfig:
-    """How place instructions are made: commands, prepositions and each one's box shift."""
+    """How place instructions are made: commands, prepositions and the target box B~.
+
+    `shift="size"` (default): the reference box moved to the named side by its own size plus
+    `margin` of it (`vgpi.place.shift_box_by_size`), the image-space twin of the rule-based place
+    in metres: the paper "shifts the bounding box to the front of the red cup", and detections
+    carry no metric geometry. `shift="official"`: the official robot code's inference-time pixel
+    offsets, scaled isotropically (`vgpi.place.official_shift`)."""
 
     commands: tuple[str, ...] = ("place it",)
-    shifts: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(PLACE_SHIFTS))
+    prepositions: dict[str, str] = field(default_factory=lambda: dict(PLACE_PREPOSITIONS))
+    shift: str = "size"
+    margin: float = 0.2
     min_visible: float = 0.5  # drop a shifted box when less than this share stays in the image
 
 
@@ -334,8 +358,14 @@ def assemble(
         ref = objs.boxes[obj].astype(np.float64)
         wh = objs.sizes[objs.image[obj]]
         area = box_area(ref)
-        for prep, (fx, fy) in place.shifts.items():
-            shifted = clip_boxes(shift_boxes(ref, fx * wh[:, 0], fy * wh[:, 1]), wh[:, 0], wh[:, 1])
+        for prep, side in place.prepositions.items():
+            if place.shift == "official":
+                moved = np.concatenate(
+                    [official_shift(r, side, int(w)) for r, w in zip(ref, wh[:, 0])]
+                ).reshape(-1, 4)
+            else:
+                moved = shift_box_by_size(ref, side, place.margin)
+            shifted = clip_boxes(moved, wh[:, 0], wh[:, 1])
             sel = np.flatnonzero(box_area(shifted) >= place.min_visible * area).tolist()
             for cmd in place.commands:
                 head = f"{cmd} {prep} the "

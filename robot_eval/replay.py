@@ -7,49 +7,39 @@ An episode is a pick instruction and the place instruction that follows it (Test
 - Pick manipulation: the pick point (mean of the box's points after table removal, camera ->
   world) lies inside the target object's 3D box grown by `gripper_tolerance` on every side, and
   the target is the object nearest to it (distance to each object's 3D box).
-- Place inference: the place box (SET's, or the rule's shifted reference box) has IoU > 0.5
-  with the destination's box.
-- Place: the place point (the place box centre's camera ray met with the table plane) lies in
-  the ground-truth destination region on the table and inside no other object's footprint
-  (the picked object has left).
-- Pick & Place: both manipulation successes.
+- Place inference: the predicted destination point satisfies the judges' rule of `vgpi.place`
+  (the named side of the reference, near it, on free table); the point comes from the rule
+  (the reference footprint moved in table metres) or from SET's box through the same footprint
+  projection. `place_iou` (the place box's IoU > 0.5 with the annotator's destination box) stays
+  as a secondary column: a perfect rule scores low on it, since any free spot on the side counts.
+- Pick & Place: pick manipulation and place both succeed.
 
-The rule-based place: the pick model grounds the place instruction (its reference expression),
-and that box's centre moves by the official robot code's offsets, (+-100, +50) for right / left,
-(0, +100) front, (0, -100) behind at 640 x 480 with image y down, scaled to the image size.
+The rule-based place, as the paper's: the place instruction is split into command, relation
+term and referring expression (`vgpi.place.parse_place`); the pick model grounds the
+expression; the reference's footprint is found on the table and moved along the named side by
+its own extent plus a margin (`--place-rule metric`), or the box is moved by the official robot
+code's pixel offsets (`--place-rule official`, scaled isotropically).
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass, field
+import json
+from dataclasses import dataclass
 
 import numpy as np
 
 from vgpi.boxes import box_centers, paired_iou, shift_boxes
 from vgpi.model import InstructionTable, Scene
+from vgpi.place import (
+    DISTANCE_K,
+    judge_place,
+    official_shift,
+    parse_place,
+    rule_destination,
+)
 from vgpi.robot_eval.geometry import organized_points, pick_point, ray_plane, scene_table_plane
 
-OFFICIAL_OFFSETS_640x480 = {
-    "right": (100.0, 50.0),
-    "left": (-100.0, 50.0),
-    "front": (0.0, 100.0),
-    "behind": (0.0, -100.0),
-}
-
-
-def direction_of(text: str) -> str | None:
-    """right / left / front / behind from a place instruction's words."""
-    t = text.lower()
-    for key, pattern in (
-        ("left", r"\bleft\b"),
-        ("right", r"\bright\b"),
-        ("front", r"\bfront\b|\bbefore\b"),
-        ("behind", r"\bbehind\b|\bback\b"),
-    ):
-        if re.search(pattern, t):
-            return key
-    return None
+SENSITIVITY_K = (1.0, 1.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -57,13 +47,10 @@ class ReplayConfig:
     table_mode: str = "scene"  # "scene": one table fit per scene; "box": per box (the paper)
     cluster: bool = False  # keep the largest DBSCAN cluster before averaging
     gripper_tolerance: float = 0.015  # metres added to the target's 3D box on every side
-    offsets: dict[str, tuple[float, float]] = field(
-        default_factory=lambda: dict(OFFICIAL_OFFSETS_640x480)
-    )
+    place_rule: str = "metric"  # "metric": move the footprint in table metres; "official": pixels
+    k: float = DISTANCE_K  # the judges' distance: k x the reference's size
+    strict: bool = False  # keep half the picked object's radius clear around the place point
     box_scale: float = 1.0  # scale predicted pick boxes about their centre (study of tight boxes)
-    footprint_lift: float = (
-        0.25  # the place pixel: this share of the box width above its bottom edge
-    )
     seed: int = 0
 
 
@@ -80,6 +67,8 @@ class EpisodeResult:
     place_inference: bool
     place: bool
     reason: str
+    place_iou: bool = False
+    place_at_k: dict | None = None  # k -> judged ok, the sensitivity study
 
 
 def episodes(table: InstructionTable) -> list[tuple[int, int]]:
@@ -116,53 +105,96 @@ def pick_succeeds(point: np.ndarray | None, target: int, scene: Scene, tolerance
     return bool(dist[k[0]] <= tolerance and dist[k[0]] <= dist.min() + 1e-9)
 
 
-def place_succeeds(point: np.ndarray | None, region: np.ndarray, picked: int, scene: Scene) -> bool:
-    """In the destination region on the table and in no other object's footprint."""
-    if point is None or not np.isfinite(region).all():
-        return False
-    x, y = point[0], point[1]
-    if not (region[0] <= x <= region[2] and region[1] <= y <= region[3]):
-        return False
-    o = scene.objects
-    if o is None:
-        return True
-    lo, hi = o.centers[:, :2] - o.extents[:, :2] / 2, o.centers[:, :2] + o.extents[:, :2] / 2
-    inside = (
-        (lo[:, 0] <= x)
-        & (x <= hi[:, 0])
-        & (lo[:, 1] <= y)
-        & (y <= hi[:, 1])
-        & (o.instance_ids != picked)
-    )
-    return not inside.any()
-
-
 def _scale_box(box: np.ndarray, s: float) -> np.ndarray:
     c = box_centers(box[None])[0]
     half = (box[2:] - box[:2]) / 2 * s
     return np.array([c[0] - half[0], c[1] - half[1], c[0] + half[0], c[1] + half[1]], np.float32)
 
 
-def footprint_pixel(box: np.ndarray, lift: float = 0.25) -> tuple[float, float]:
-    """The pixel (integer = centre) under which an object-sized box's footprint centre lies.
+def _to_world(p_cam: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    return pose[:3, :3] @ p_cam + pose[:3, 3]
 
-    A box drawn around an object seen from above at ~45 degrees has the object's base at its
-    bottom edge; the centre of the base sits about a quarter of the box width above that edge.
-    (Casting the box centre instead lands behind the object: measured on Test-E with the
-    ground-truth destination boxes, 6% of place points in the region against 99% this way.)
-    """
+
+def footprint(
+    box: np.ndarray, K: np.ndarray, plane: np.ndarray, pose: np.ndarray
+) -> tuple[np.ndarray, float] | None:
+    """The footprint centre (world) and width (m) of the object a box outlines, from geometry: the
+    box's bottom edge meets the table at the footprint's near edge; the width comes from the
+    bottom corners' rays; the centre lies half a width further along the viewing direction
+    (objects about as deep as wide). None when a ray misses the table."""
     x1, _, x2, y2 = (float(v) for v in box)
-    return (x1 + x2) / 2 - 0.5, y2 - lift * (x2 - x1) - 0.5
+    v = y2 - 0.5  # continuous coordinates -> pixel index (integer = centre)
+    hits = [ray_plane((u - 0.5, v), K, plane) for u in (x1, (x1 + x2) / 2, x2)]
+    if any(h is None for h in hits):
+        return None
+    left, mid, right = (_to_world(h, pose) for h in hits)  # type: ignore[arg-type]
+    width = float(np.linalg.norm(right[:2] - left[:2]))
+    away = mid[:2] - pose[:2, 3]
+    away /= max(np.linalg.norm(away), 1e-9)
+    centre = mid.copy()
+    centre[:2] += away * width / 2
+    return centre, width
 
 
-def rule_place_box(
-    reference_box: np.ndarray, text: str, scene: Scene, config: ReplayConfig
-) -> np.ndarray:
-    """The reference box moved by the official offsets for the instruction's direction."""
-    d = direction_of(text)
-    dx, dy = config.offsets.get(d, (0.0, 0.0)) if d else (0.0, 0.0)
-    dx, dy = dx * scene.width / 640.0, dy * scene.height / 480.0
-    return shift_boxes(reference_box, dx, dy)[0]
+def _project(point_world: np.ndarray, K: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
+    p = pose[:3, :3].T @ (np.asarray(point_world, np.float64) - pose[:3, 3])
+    if p[2] <= 0:
+        return None
+    return np.array([K[0, 0] * p[0] / p[2] + K[0, 2] + 0.5, K[1, 1] * p[1] / p[2] + K[1, 2] + 0.5])
+
+
+def on_table(point_world: np.ndarray, scene: Scene) -> bool:
+    """The point is in view and the camera sees table (or an object standing on it) there, not
+    past the table's edge: the depth at its pixel is not beyond the point."""
+    uv = _project(point_world, scene.intrinsics, scene.camera_pose)  # type: ignore[arg-type]
+    if uv is None or not (0 <= uv[0] < scene.width and 0 <= uv[1] < scene.height):
+        return False
+    depth = scene.depth[int(uv[1]), int(uv[0])]  # type: ignore[index]
+    p = scene.camera_pose[:3, :3].T @ (point_world - scene.camera_pose[:3, 3])  # type: ignore[index]
+    return bool(np.isfinite(depth) and depth <= p[2] + 0.02)
+
+
+@dataclass(frozen=True)
+class PlaceTarget:
+    """What the judges need to know of a place instruction (from the annotator's record)."""
+
+    side: str
+    reference: int
+
+
+def place_target(table: InstructionTable, j: int) -> PlaceTarget | None:
+    """The named side and the reference object of place row `j`, when the row carries them."""
+    try:
+        desc = json.loads(str(table.template[j]))
+    except ValueError:
+        return None
+    if not isinstance(desc, dict) or "reference_id" not in desc:
+        return None
+    parsed = parse_place(str(table.text[j]))
+    side = desc.get("side") or (parsed.side if parsed else None)
+    return None if side is None else PlaceTarget(side, int(desc["reference_id"]))
+
+
+def place_by_rule(
+    ref_box: np.ndarray, side: str, scene: Scene, plane: np.ndarray, rule: str
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """(place point in the world, place box) of the rule-based place from the reference's box."""
+    K, pose = scene.intrinsics, scene.camera_pose
+    if rule == "official":
+        box = official_shift(ref_box, side, scene.width)[0]
+        fp = footprint(box, K, plane, pose)  # type: ignore[arg-type]
+        return (None if fp is None else fp[0]), box
+    fp = footprint(ref_box, K, plane, pose)  # type: ignore[arg-type]
+    if fp is None:
+        return None, np.asarray(ref_box, np.float64)
+    centre, size = fp
+    xy = rule_destination(centre, size, side, pose)  # type: ignore[arg-type]
+    point = np.array([xy[0], xy[1], centre[2]])
+    a, b = _project(centre, K, pose), _project(point, K, pose)  # type: ignore[arg-type]
+    box = np.asarray(ref_box, np.float64)
+    if a is not None and b is not None:
+        box = shift_boxes(box, b[0] - a[0], b[1] - a[1])[0]
+    return point, box
 
 
 def replay(
@@ -207,27 +239,65 @@ def replay(
         picked = pick_point(points, pick_box, config.table_mode, plane, config.cluster, config.seed)
         pick_world = None if picked.point is None else _world(picked.point, scene.camera_pose)
         target = int(table.target_instance[i])
+        place_text = str(table.text[j])
+        parsed = parse_place(place_text)
+        goal = place_target(table, j)
+        side = goal.side if goal is not None else (parsed.side if parsed else None)
+        place_world, place_box, place_reason = None, np.full(4, np.nan), ""
         if place_model is None:
-            ref = np.asarray(pick_model.predict(scene, [str(table.text[j])]), np.float32).reshape(4)
-            place_box = rule_place_box(ref, str(table.text[j]), scene, config)
+            if parsed is None:
+                place_reason = "no relation term in the place instruction"
+            else:
+                ref = _answer(pick_model, scene, parsed.expression)
+                if ref is None:
+                    place_reason = "the reference expression grounds to nothing"
+                else:
+                    place_world, place_box = place_by_rule(
+                        ref, parsed.side, scene, plane, config.place_rule
+                    )
         else:
-            place_box = np.asarray(
-                place_model.predict(scene, [str(table.text[j])]), np.float32
-            ).reshape(4)
-        u, v = footprint_pixel(place_box, config.footprint_lift)
-        hit = ray_plane((u, v), scene.intrinsics, plane)
-        place_world = None if hit is None else _world(hit, scene.camera_pose)
+            place_box = _answer(place_model, scene, place_text)
+            if place_box is None:
+                place_reason = "the place model gave no box"
+            else:
+                fp = footprint(place_box, scene.intrinsics, plane, scene.camera_pose)
+                place_world = None if fp is None else fp[0]
+        if place_world is None and not place_reason:
+            place_reason = "the place point misses the table"
+        verdicts = {}
+        if goal is None or side is None:
+            place_reason = (
+                place_reason or "the place row names no reference object (no ground truth)"
+            )
+        else:
+            table_ok = place_world is not None and on_table(place_world, scene)
+            for kk in sorted({config.k, *SENSITIVITY_K}):
+                verdicts[kk] = judge_place(
+                    place_world,
+                    side,
+                    goal.reference,
+                    target,
+                    scene.objects.instance_ids,
+                    scene.objects.centers,
+                    scene.objects.extents,
+                    scene.camera_pose,
+                    on_table=table_ok,
+                    k=kk,
+                    strict=config.strict,
+                )
+        verdict = verdicts.get(config.k)
+        pl_ok = bool(verdict and verdict.ok)
+        if verdict is not None and not verdict.ok and not place_reason:
+            place_reason = verdict.reason
         p_inf = bool(paired_iou(pick_box[None], table.box[i][None])[0] > 0.5)
-        pl_inf = bool(paired_iou(place_box[None], table.box[j][None])[0] > 0.5)
+        pl_iou = bool(
+            np.isfinite(place_box).all()
+            and paired_iou(place_box[None], table.box[j][None])[0] > 0.5
+        )
         p_ok = pick_succeeds(pick_world, target, scene, config.gripper_tolerance)
-        pl_ok = place_succeeds(place_world, table.place_region[j], target, scene)
         reason = picked.reason or ("" if p_ok else "pick point not on the target")
         if not pl_ok:
-            reason = reason or (
-                "place ray misses the table"
-                if place_world is None
-                else "place point outside the destination"
-            )
+            reason = "; ".join(r for r in (reason, place_reason) if r)
         out.append(
             EpisodeResult(
                 str(table.uid[i]),
@@ -238,12 +308,23 @@ def replay(
                 place_world,
                 p_inf,
                 p_ok,
-                pl_inf,
+                pl_ok,
                 pl_ok,
                 reason,
+                pl_iou,
+                {str(kk): v.ok for kk, v in verdicts.items()},
             )
         )
     return out
+
+
+def _answer(model, scene: Scene, text: str) -> np.ndarray | None:
+    """One model's box for one text; None when it gives none (NaN, wrong shape, an error)."""
+    try:
+        box = np.asarray(model.predict(scene, [text]), np.float64).reshape(4)
+    except Exception:
+        return None
+    return box if np.isfinite(box).all() else None
 
 
 def rates(results: list[EpisodeResult]) -> dict:
@@ -259,16 +340,52 @@ def rates(results: list[EpisodeResult]) -> dict:
         "pick_manipulation": share(lambda r: r.pick_manipulation),
         "place_inference": share(lambda r: r.place_inference),
         "pick_and_place": share(lambda r: r.pick_manipulation and r.place),
+        "place_iou": share(lambda r: r.place_iou),
+        "place_inference_at_k": {
+            str(k): share(lambda r, k=k: bool((r.place_at_k or {}).get(str(k))))
+            for k in SENSITIVITY_K
+        },
     }
 
 
 class GroundTruthPicker:
-    """Answers each instruction with its ground-truth box (to study the manipulation module alone)."""
+    """Answers each pick instruction with its ground-truth box, and a place instruction's
+    referring expression (or the whole place sentence) with the reference's box: the manipulation
+    module and the rule studied alone."""
 
     name = "ground-truth"
 
     def __init__(self, table: InstructionTable) -> None:
-        self.boxes = {(str(a), str(t)): b for a, t, b in zip(table.image_id, table.text, table.box)}
+        self.boxes: dict[tuple[str, str], np.ndarray] = {}
+        for a, t, b, ref, act in zip(
+            table.image_id, table.text, table.box, table.reference_box, table.action
+        ):
+            if act == "place":
+                parsed = parse_place(str(t))
+                self.boxes[(str(a), str(t))] = ref
+                if parsed is not None:
+                    self.boxes.setdefault((str(a), parsed.expression), ref)
+            else:
+                self.boxes[(str(a), str(t))] = b
 
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
-        return np.stack([self.boxes[(scene.image_id, t)] for t in texts])
+        nan = np.full(4, np.nan, np.float32)
+        return np.stack([self.boxes.get((scene.image_id, t), nan) for t in texts])
+
+
+class GroundTruthPlacer:
+    """A place model that answers each place instruction with the annotator's destination box
+    (the oracle SET)."""
+
+    name = "ground-truth-place"
+
+    def __init__(self, table: InstructionTable) -> None:
+        self.boxes = {
+            (str(a), str(t)): b
+            for a, t, b, act in zip(table.image_id, table.text, table.box, table.action)
+            if act == "place"
+        }
+
+    def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
+        nan = np.full(4, np.nan, np.float32)
+        return np.stack([self.boxes.get((scene.image_id, t), nan) for t in texts])

@@ -83,13 +83,22 @@ def test_place_instruction_and_its_shifted_box() -> None:
     rows = np.flatnonzero(table.text == "place it on the right side of the cup")
     assert len(rows) == 1
     i = rows[0]
-    # the official robot offsets (+100, +50) at 640 x 480, scaled to 372 x 216
-    np.testing.assert_allclose(
-        table.box[i], [85 + 58.125, 85 + 22.5, 115 + 58.125, 115 + 22.5], atol=1e-4
-    )
+    # the reference box moved right by its own width (30) plus 20% of it: dx = 36
+    np.testing.assert_allclose(table.box[i], [85 + 36, 85, 115 + 36, 115], atol=1e-4)
     np.testing.assert_allclose(table.reference_box[i], [85, 85, 115, 115])
     assert table.action[i] == "place" and table.preposition[i] == "on the right side of"
     assert "pick the cup" in set(table.text)
+    behind = np.flatnonzero(table.text == "place it in behind the cup")[0]
+    np.testing.assert_allclose(table.box[behind], [85, 85 - 18, 115, 115 - 18], atol=1e-4)
+    # the official robot code's offsets, scaled isotropically by 372 / 640: (+58.125, +29.06)
+    official = gvcci.generate(
+        [s], gvcci.GvcciConfig(place=gvcci.PlaceConfig(shift="official"), pick_commands=("pick",))
+    )
+    k = np.flatnonzero(official.text == "place it on the right side of the cup")[0]
+    s_ = 372 / 640
+    np.testing.assert_allclose(
+        official.box[k], [85 + 100 * s_, 85 + 50 * s_, 115 + 100 * s_, 115 + 50 * s_], atol=1e-4
+    )
 
 
 def test_rows_are_unique_and_versioned() -> None:

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vgpi.model import Scene
 from vgpi.robot_eval.geometry import (
     organized_points,
     pick_point,
@@ -18,11 +17,10 @@ from vgpi.robot_eval.geometry import (
 )
 from vgpi.robot_eval.replay import (
     GroundTruthPicker,
+    GroundTruthPlacer,
     ReplayConfig,
-    direction_of,
     rates,
     replay,
-    rule_place_box,
 )
 
 K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
@@ -65,32 +63,16 @@ def test_pick_point_failures_have_reasons(box: list, depth_value: float, reason:
     assert r.point is None and reason in r.reason
 
 
-def test_rule_offsets_scale_to_the_image() -> None:
-    scene = Scene("s", "env2", 372, 216)
-    box = np.array([100, 100, 120, 130], np.float32)
-    np.testing.assert_allclose(
-        rule_place_box(box, "put it to the right of the cup", scene, ReplayConfig()),
-        box + np.array([58.125, 22.5, 58.125, 22.5]),
-    )
-    np.testing.assert_allclose(
-        rule_place_box(box, "set it down behind the bowl", scene, ReplayConfig()),
-        box + np.array([0, -45, 0, -45]),
-    )
-    assert (
-        direction_of("leave it in front of the box") == "front" and direction_of("drop it") is None
-    )
-
-
 def test_ground_truth_boxes_pick_the_target(sim_built: Path) -> None:
     from vgpi.formats import hf
 
     table = hf.read_instructions(sim_built, "test-e")
     scenes = hf.read_scenes(sim_built, image_ids=set(table.image_id.tolist()))
     gt = GroundTruthPicker(table)
-    results = replay(gt, gt, table, scenes, ReplayConfig(table_mode="scene"))
+    results = replay(gt, GroundTruthPlacer(table), table, scenes, ReplayConfig(table_mode="scene"))
     r = rates(results)
     assert r["episodes"] == len(results) > 0
-    assert r["pick_inference"] == 1.0 and r["place_inference"] == 1.0
+    assert r["pick_inference"] == 1.0 and r["place_inference"] >= 0.6
     assert r["pick_manipulation"] >= 0.75 and r["pick_and_place"] >= 0.5
     again = replay(gt, gt, table, scenes, ReplayConfig(table_mode="box"))
     assert [a.pick_point is None for a in again] == [

@@ -296,7 +296,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from vgpi.eval.tables import online_table
     from vgpi.robot_eval.replay import ReplayConfig
 
-    config = ReplayConfig(table_mode=args.table_mode, cluster=args.cluster, seed=args.seed)
+    config = ReplayConfig(
+        table_mode=args.table_mode,
+        cluster=args.cluster,
+        seed=args.seed,
+        place_rule=args.place_rule,
+        k=args.k,
+        strict=args.strict,
+    )
     summary = run_replay(
         [(args.pick_model, args.place_model)], args.data, args.split, args.out, config
     )
@@ -559,6 +566,21 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--cluster", action="store_true", help="keep the largest DBSCAN cluster before averaging"
+    )
+    p.add_argument(
+        "--place-rule",
+        choices=("metric", "official"),
+        default="metric",
+        help="rule-based place: move the reference footprint in table metres (default), or the "
+        "official robot code's pixel offsets",
+    )
+    p.add_argument(
+        "--k", type=float, default=1.5, help="the judges' distance: k x the reference's size"
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="keep half the picked object's radius clear around the place point",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("vgpi-replay"))

@@ -8,7 +8,7 @@ from pathlib import Path
 from vgpi.build import BuildInputs, card_body, default_home, generated_train_configs, write_dataset
 from vgpi.model import InstructionTable
 
-SIM_VERSION = "1.0.0"
+SIM_VERSION = "1.1.0"  # 1.1: place destinations by the judges' rule, the paper's relation terms
 
 
 def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) -> BuildInputs:

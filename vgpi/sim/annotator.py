@@ -52,6 +52,9 @@ PLACE_FRAMES = (
     "set it down {r} {d}",
     "drop it {r} {d}",
     "leave it {r} {d}",
+    "move it {r} {d}",
+    "now put it {r} {d}",
+    "then place it {r} {d}, please",
 )
 RELATION_WORDS = {
     "left_of": ("to the left of", "left of", "on the left of"),
@@ -60,12 +63,15 @@ RELATION_WORDS = {
     "front_of": ("in front of", "just before"),
     "next_to": ("next to", "beside", "near"),
 }
+# the paper's protocol: annotators used the relation terms {in front of, in behind, on the
+# left/right side of} so that the rule-based parser works (vgpi.place.PAPER_TERMS)
 PLACE_RELATIONS = {
-    "left_of": "to the left of",
-    "right_of": "to the right of",
-    "behind": "behind",
+    "left_of": "on the left side of",
+    "right_of": "on the right side of",
+    "behind": "in behind",
     "front_of": "in front of",
 }
+PLACE_SIDES = {"left_of": "left", "right_of": "right", "behind": "behind", "front_of": "front"}
 ORDINALS = ("first", "second", "third", "fourth")
 MARGIN = 0.035  # metres: a relation holds only with this much to spare
 

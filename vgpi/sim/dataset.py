@@ -93,8 +93,23 @@ class SimScene:
 
 
 def make_scene(split: SplitSpec, index: int, seed: int, n_instructions: int) -> SimScene:
-    """Draw, render, detect and (for test/val splits) annotate one scene."""
-    rng = np.random.default_rng([seed, SPLIT_CODES.get(split.name, 99), index])
+    """Draw, render, detect and (for test/val splits) annotate one scene; a layout that cannot
+    give its quota of instructions (all but the two spares) is drawn again, so every split has
+    its paper size for every seed."""
+    unit = 2 if split.place else 1
+    quota = max(1, n_instructions - 2) if n_instructions else 0
+    for attempt in range(20):
+        made = _make_scene(split, index, seed, n_instructions, attempt)
+        if len(made.instructions) // unit >= quota:
+            return made
+    return made
+
+
+def _make_scene(
+    split: SplitSpec, index: int, seed: int, n_instructions: int, attempt: int
+) -> SimScene:
+    key = [seed, SPLIT_CODES.get(split.name, 99), index] + ([attempt] if attempt else [])
+    rng = np.random.default_rng(key)
     env = ENVS[split.env]
     n_obj = int(split.objects[int(rng.integers(len(split.objects)))])
     objects = sample_layout(env, n_obj, rng)
@@ -189,34 +204,43 @@ def _annotate(
 
 
 def _place(env: EnvSpec, things, obj_of, picked, rng: np.random.Generator) -> dict | None:
-    """A place instruction relative to another object, its table region and its image box."""
+    """A place instruction relative to another object, a destination the judges accept (the
+    rule of `vgpi.place`: the named side, near the reference, on free table, never where the
+    picked object stands), its table region and its image box."""
+    from vgpi.place import DISTANCE_K, side_vectors
+
     cam = env.camera
-    R = cam.rotation
-    right = R[:2, 0] / np.linalg.norm(R[:2, 0])
-    forward = R[:2, 2] / np.linalg.norm(R[:2, 2])
-    directions = {"left_of": -right, "right_of": right, "behind": forward, "front_of": -forward}
+    directions = side_vectors(cam.pose)
     x0, x1, y0, y1 = env.area
-    for _ in range(12):
+    mover = obj_of[picked.instance_id]
+    rp = mover.radius
+    for _ in range(16):
         ref = things[int(rng.integers(len(things)))]
         if ref.instance_id == picked.instance_id:
             continue
-        relation = list(directions)[int(rng.integers(4))]
+        relation = list(annotator.PLACE_RELATIONS)[int(rng.integers(4))]
+        side = annotator.PLACE_SIDES[relation]
         o = obj_of[ref.instance_id]
-        center = np.array(o.position) + directions[relation] * (o.radius + 0.075)
-        half = 0.045
+        # the picked object's centre: past the reference by a gap of 1.5-4 cm, well inside the
+        # judges' distance (k x the reference's size, measured from its footprint)
+        gap = float(rng.uniform(0.015, 0.04))
+        reach = rp + gap
+        if reach > DISTANCE_K * 2 * o.radius * 0.9:
+            continue
+        center = np.array(o.position) + directions[side] * (o.radius + reach)
         if not (x0 - 0.05 < center[0] < x1 + 0.05 and y0 - 0.05 < center[1] < y1 + 0.05):
             continue
         blocked = any(
-            np.hypot(*(np.array(p.position) - center)) < p.radius + half + 0.01
+            np.hypot(*(np.array(p.position) - center)) < p.radius + rp + 0.01
             for p in obj_of.values()
-            if p.instance_id != picked.instance_id
-        )
+            if p.instance_id != ref.instance_id
+        )  # the picked object's own spot counts too: never "place it where it is"
         if blocked:
             continue
-        height = max(o.height, 2 * o.size, 0.05)
+        height = max(mover.height, 0.03)
         corners = np.array(
             [
-                [center[0] + sx * half, center[1] + sy * half, z]
+                [center[0] + sx * rp, center[1] + sy * rp, z]
                 for sx in (-1, 1)
                 for sy in (-1, 1)
                 for z in (0.0, height)
@@ -231,6 +255,8 @@ def _place(env: EnvSpec, things, obj_of, picked, rng: np.random.Generator) -> di
             continue
         text, desc = made
         desc["reference_id"] = ref.instance_id
+        desc["side"] = side
+        desc["destination"] = [round(float(center[0]), 4), round(float(center[1]), 4)]
         return {
             "action": "place",
             "text": text,
@@ -241,7 +267,7 @@ def _place(env: EnvSpec, things, obj_of, picked, rng: np.random.Generator) -> di
             "template": annotator.to_json(desc),
             "target": -1,
             "region": np.array(
-                [center[0] - half, center[1] - half, center[0] + half, center[1] + half], np.float32
+                [center[0] - rp, center[1] - rp, center[0] + rp, center[1] + rp], np.float32
             ),
         }
     return None
