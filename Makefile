@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 DATA ?= vgpi-data
 
-.PHONY: setup run reproduce test test-all lint format bench
+.PHONY: setup run reproduce tables test test-all lint format bench
 
 setup:
 	@bash scripts/setup.sh
@@ -16,6 +16,9 @@ run: setup
 
 reproduce: setup
 	$(BIN)/vgpi reproduce --data $(DATA)/vgpi-sim --out vgpi-reproduce
+
+tables: reproduce
+	$(BIN)/python scripts/readme_tables.py vgpi-reproduce README.md
 
 test: setup
 	$(BIN)/ruff check .

@@ -94,14 +94,36 @@ def test_set_predicts_boxes_inside_the_image(tiny_run, sim_built: Path) -> None:
 
 
 def test_same_seed_same_numbers(tiny_run, sim_built: Path, tmp_path: Path) -> None:
-    _, records, _, _ = tiny_run
+    """Two runs of two tiny steps with one seed: the same scores and bit-identical weights."""
+    import torch
+
+    out, records, _, _ = tiny_run
     again, _, _ = run_loop(sim_built, tmp_path, TINY, progress=False)
     for a, b in zip(records, again):
         assert (
             json.loads(Path(a.results).read_text())["splits"]
             == json.loads(Path(b.results).read_text())["splits"]
         )
-        assert a.get["loss"] == pytest.approx(b.get["loss"])
+        assert a.get["loss"] == b.get["loss"]
+    for name in ("get_step8.pt", "set_step8.pt"):
+        x = torch.load(out / name, weights_only=True)["state_dict"]
+        y = torch.load(tmp_path / name, weights_only=True)["state_dict"]
+        assert x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x), name
+
+
+def test_drop_ambiguous_trains_on_unambiguous_rows(sim_built: Path, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from vgpi.formats import hf
+    from vgpi.lifelong.loop import ambiguous_rows
+
+    table = hf.read_instructions(sim_built, "train-env1")
+    mask = ambiguous_rows(table)
+    assert 0 < mask.sum() < len(table)
+    records, _, _ = run_loop(
+        sim_built, tmp_path, replace(TINY, drop_ambiguous=True), progress=False
+    )
+    assert records and records[-1].get["loss"] > 0
 
 
 def test_unknown_method_is_an_error(sim_built: Path, tmp_path: Path) -> None:
@@ -132,3 +154,21 @@ def test_minilm_text_encoder_trains_and_round_trips(sim_built: Path, tmp_path: P
     np.testing.assert_allclose(
         model.predict(scene, ["grab the mug"]), get.predict(scene, ["grab the mug"]), atol=1e-4
     )
+
+
+def test_reproduce_falls_back_to_words_without_the_text_extra(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Checked before any work (the old failure came after a minute of training)."""
+    from vgpi import reproduce as rep
+
+    monkeypatch.setattr(rep, "minilm_available", lambda: False)
+    seen: list[str] = []
+
+    def stop(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("stop before any work")
+
+    monkeypatch.setattr("vgpi.sim.build_sim", stop)
+    with pytest.raises(RuntimeError):
+        rep.reproduce("/nonexistent-out", data="/nonexistent-data", log=seen.append)
+    assert seen and "using the word vocabulary instead" in seen[0]

@@ -743,3 +743,17 @@ def test_fuzz_the_readers_zero_tracebacks(release: Path, tmp_path: Path) -> None
             pass
 
     one()
+
+
+def test_a_truncated_train_image_is_reported_under_its_source_path(
+    src: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The header reads (so the source reader takes it); the full decode in the validation of the
+    temporary folder fails: the line must name the user's file, not the deleted temporary."""
+    first = next((src / "ENV1_train").glob("*.png"))
+    data = first.read_bytes()
+    first.write_bytes(data[: len(data) // 2])
+    assert _build(src, tmp_path / "out") == 2
+    err = [x for x in _no_traceback(capsys) if not x.startswith("vgpi build: found")]
+    assert any(str(first) in line for line in err), err
+    assert not any(".tmp-" in line for line in err)

@@ -257,6 +257,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 ("per_image", args.per_image),
                 ("buffer_images", args.buffer),
                 ("gamma", args.gamma),
+                ("text_encoder", args.text_encoder),
+                ("drop_ambiguous", args.drop_ambiguous or None),
+                ("eval_splits", tuple(args.eval_splits.split(",")) if args.eval_splits else None),
             )
             if v is not None
         },
@@ -517,6 +520,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-image", type=int, help="GET instructions per image and epoch")
     p.add_argument("--buffer", type=int, help="M: the most images the buffer holds")
     p.add_argument("--gamma", type=float, help="gamma of the forgetting probability")
+    p.add_argument(
+        "--drop-ambiguous",
+        action="store_true",
+        help="train without instructions whose text names two boxes of an image",
+    )
+    p.add_argument(
+        "--eval-splits",
+        help="comma-separated configs to score at each step (default: the env's tests)",
+    )
     p.add_argument(
         "--text-encoder",
         choices=("words", "minilm"),

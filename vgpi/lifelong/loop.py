@@ -36,6 +36,21 @@ class LoopConfig:
     seed: int = 0
     eval_splits: tuple[str, ...] = ()
     threads: int = 2
+    drop_ambiguous: bool = False  # leave out instructions whose text names two boxes of an image
+
+
+def ambiguous_rows(table) -> np.ndarray:
+    """Rows whose (image, text) also names another box: a wrong training label."""
+    import pandas as pd
+
+    frame = pd.DataFrame(
+        {
+            "i": table.image_id.astype(str),
+            "t": table.text.astype(str),
+            "b": [tuple(b) for b in np.round(table.box, 2).tolist()],
+        }
+    )
+    return (frame.groupby(["i", "t"], sort=False)["b"].transform("nunique") > 1).to_numpy()
 
 
 @dataclass
@@ -78,6 +93,7 @@ def run_loop(
     from vgpi.models.train import TrainConfig, train_epoch
 
     torch.set_num_threads(config.threads)
+    torch.use_deterministic_algorithms(True)  # the same seed gives the same checkpoints
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest = hf.read_manifest(data)
@@ -88,6 +104,8 @@ def run_loop(
     table = table.select(table.generator == config.method)
     if len(table) == 0:
         raise VgpiError(f"{data}: {config_name} has no rows from generator {config.method!r}")
+    if config.drop_ambiguous:
+        table = table.select(~ambiguous_rows(table))
     scenes = hf.read_scenes(data, with_depth=False, image_ids=set(table.image_id.tolist()))
     order = sorted(s for s in scenes if scenes[s].subset == f"{config.env}-train")  # arrival order
     steps = sorted({min(s, len(order)) for s in config.steps})

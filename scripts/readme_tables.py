@@ -1,0 +1,47 @@
+"""Put the tables of a `vgpi reproduce` run into README.md, between their markers, with the commit
+and settings that made them (`make tables`): the README's tables are never pasted by hand.
+
+    python scripts/readme_tables.py [REPRODUCE_DIR] [README]
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+BLOCKS = {"table2": "table2.md", "cross_env": "cross_env.md", "table3": "table3.md"}
+
+
+def main() -> None:
+    run = Path(sys.argv[1] if len(sys.argv) > 1 else "vgpi-reproduce")
+    readme = Path(sys.argv[2] if len(sys.argv) > 2 else "README.md")
+    meta = json.loads((run / "reproduce.json").read_text())
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+    ).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout.strip()
+    stamp = (
+        f"_Written by `make tables` from `{run}` (commit {commit}{' + local changes' if dirty else ''}, "
+        f"seed {meta['seed']}{', quick' if meta['quick'] else ''}, {meta['seconds']:.0f} s)._"
+    )
+    text = readme.read_text(encoding="utf-8")
+    for name, file in BLOCKS.items():
+        body = (run / "tables" / file).read_text(encoding="utf-8").strip()
+        pattern = re.compile(rf"(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"{readme}: no <!-- {name}:begin --> ... <!-- {name}:end --> markers")
+        text = pattern.sub(lambda m: m.group(1) + body + "\n\n" + stamp + m.group(2), text)
+    readme.write_text(text, encoding="utf-8")
+    print(f"{readme}: tables from {run} ({stamp})")
+
+
+if __name__ == "__main__":
+    main()
