@@ -38,7 +38,9 @@ def main() -> None:
         pattern = re.compile(rf"(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"{readme}: no <!-- {name}:begin --> ... <!-- {name}:end --> markers")
-        text = pattern.sub(lambda m: m.group(1) + body + "\n\n" + stamp + m.group(2), text)
+        text = pattern.sub(
+            lambda m, body=body: m.group(1) + body + "\n\n" + stamp + m.group(2), text
+        )
     readme.write_text(text, encoding="utf-8")
     print(f"{readme}: tables from {run} ({stamp})")
 
