@@ -86,12 +86,35 @@ def _gvcci_official(
     )
 
 
+def _pseudoq_official(
+    scenes: Sequence[SceneInput],
+    class_dir: str | None = None,
+    sample_per_image: int | None = None,
+    **_: object,
+) -> InstructionTable:
+    from vgpi.generators import pseudoq_official as po
+
+    if class_dir is None:
+        raise VgpiError(
+            "pseudoq-official needs --class-dir: Pseudo-Q's data/statistic folder "
+            "(detect_people_classes.txt, detect_hat_classes.txt, ...)"
+        )
+    people, clothes = po.read_class_dir(class_dir)
+    config = po.PseudoqOfficialConfig(
+        people=people, clothes=clothes, sample_per_image=sample_per_image
+    )
+    return po.generate(scenes, config)
+
+
 def _builtins() -> None:
-    from vgpi.generators import gvcci, official, pseudoq
+    from vgpi.generators import gvcci, official, pseudoq, pseudoq_official
 
     register(Generator("gvcci", gvcci.VERSION, _gvcci))
     register(Generator("pseudoq", pseudoq.VERSION, _pseudoq))
     register(Generator("gvcci-official", official.VERSION, _gvcci_official, in_build=False))
+    register(
+        Generator("pseudoq-official", pseudoq_official.VERSION, _pseudoq_official, in_build=False)
+    )
 
 
 _builtins()

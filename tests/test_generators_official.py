@@ -221,3 +221,59 @@ def test_pseudoq_spatial_words_use_all_objects_and_skip_people() -> None:
     boxes = {tuple(b) for b in table.box.tolist()}
     assert (10.0, 100.0, 60.0, 150.0) not in boxes  # the fourth cup is not a target
     assert "cup in the middle" in texts  # computed among all four cups
+
+
+def _pseudoq_class_dir(tmp_path: Path) -> Path:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    """A class folder in Pseudo-Q's layout (one class a line, read minus the last character)."""
+    for name, classes in (
+        ("people", ["man", "woman"]),
+        ("hat", ["hat"]),
+        ("shirt", ["shirt"]),
+        ("pants", ["jeans"]),
+        ("shoes", ["shoe"]),
+    ):
+        (tmp_path / f"detect_{name}_classes.txt").write_text("".join(c + "\n" for c in classes))
+    return tmp_path
+
+
+def test_pseudoq_official_rows_by_hand(tmp_path: Path) -> None:
+    """A man with a shirt and two cups, worked out by hand from the published generator's rules:
+    the cups 200 px apart get left / right; the man is a target before the cups (people first);
+    the shirt (inside him) gives the clothing templates; no command words."""
+    from vgpi.generators import pseudoq_official as po
+
+    people, clothes = po.read_class_dir(_pseudoq_class_dir(tmp_path))
+    rows = [
+        ("man", [10, 10, 90, 200], 0.9),
+        ("shirt", [20, 60, 80, 120], 0.8),
+        ("cup", [120, 150, 160, 190], 0.7),
+        ("cup", [320, 150, 360, 190], 0.6),
+    ]
+    table = po.generate([_scene(rows)], po.PseudoqOfficialConfig(people=people, clothes=clothes))
+    texts = table.text.tolist()
+    assert texts[:3] == ["man", "man shirt", "shirt man"]  # the man first, no spatial words
+    assert texts[3:] == [
+        "cup", "cup left", "cup on the left", "left cup",
+        "cup", "cup right", "cup on the right", "right cup",
+    ]  # fmt: skip
+    assert not any(t.startswith(("pick", "grasp", "fetch")) for t in texts)
+
+
+def test_pseudoq_official_needs_the_class_dir(
+    real_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    det = real_dir / "env1" / "ENV1_train_train_pseudo_split0_detection_results.pth"
+    args = [
+        "generate",
+        "--method",
+        "pseudoq-official",
+        "--detections",
+        str(det),
+        "--image-size",
+        "372x216",
+    ]
+    assert main([*args, "--out", str(tmp_path / "o.parquet")]) == 2
+    assert "needs --class-dir" in capsys.readouterr().err
+    cls = _pseudoq_class_dir(tmp_path / "cls")
+    assert main([*args, "--class-dir", str(cls), "--out", str(tmp_path / "o.parquet")]) == 0

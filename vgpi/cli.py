@@ -131,6 +131,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         inputs,
         drop_ambiguous=args.drop_ambiguous,
         class_list=args.class_list,
+        class_dir=args.class_dir,
         sample_per_image=args.sample_per_image,
     )
     outs = write_instructions(table, args.out, uid_prefix=f"{gen.name}/")
@@ -407,7 +408,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--method",
         default="gvcci",
-        help="gvcci (paper-faithful, default), pseudoq, or gvcci-official (the official script exactly)",
+        help="gvcci (paper-faithful, default), pseudoq, gvcci-official or pseudoq-official "
+        "(the published scripts exactly)",
     )
     p.add_argument(
         "--detections", type=Path, help="a detection .pth (file_name -> [[class, box+score]])"
@@ -436,9 +438,13 @@ def make_parser() -> argparse.ArgumentParser:
         help="gvcci-official: the official non_filtering_classes.txt (vgpi does not ship it)",
     )
     p.add_argument(
+        "--class-dir",
+        help="pseudoq-official: Pseudo-Q's data/statistic folder (people and clothes class lists)",
+    )
+    p.add_argument(
         "--sample-per-image",
         type=int,
-        help="gvcci-official: the script's random.sample of N per image (seed 777); default all",
+        help="gvcci-official / pseudoq-official: the script's seeded random.sample of N per image; default all",
     )
     p.set_defaults(func=_cmd_generate)
 
