@@ -220,6 +220,32 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
     return make_table(header, rows, fmt, bold, caption, wide=fmt == "latex")
 
 
+def place_k_table(rows_in: list[dict], fmt: str = "markdown") -> str:
+    """The place-rule sensitivity: place inference at k = 1, 1.5, 2 reference sizes, a row a pair."""
+    ks = ("1.0", "1.5", "2.0")
+    header = ["Pick model", "Place model", *[f"k = {k}" for k in ks], "Place IoU > 0.5"]
+    rows = []
+    for r in rows_in:
+        at = r.get("place_inference_at_k") or {}
+        cells = [f"{_pct(at[k]):.1f}" if k in at else "-" for k in ks]
+        iou = r.get("place_iou")
+        rows.append(
+            [
+                str(r["pick_model"]),
+                str(r["place_model"]),
+                *cells,
+                "-" if iou is None else f"{_pct(iou):.1f}",
+            ]
+        )
+    return make_table(
+        header,
+        rows,
+        fmt,
+        caption="place inference (%) under the judges' rule at k x the reference's size (k = 1.5 in Table III); "
+        "the IoU with the annotator's destination box as a secondary column.",
+    )
+
+
 ONLINE_COLUMNS = (
     ("pick_inference", "Pick inference"),
     ("pick_manipulation", "Pick manipulation"),

@@ -12,7 +12,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-BLOCKS = {"table2": "table2.md", "cross_env": "cross_env.md", "table3": "table3.md"}
+BLOCKS = {
+    "table2": "table2.md",
+    "cross_env": "cross_env.md",
+    "table3": "table3.md",
+    "place_k": "place_k.md",
+}
 
 
 def main() -> None:

@@ -169,3 +169,18 @@ def test_test_e_has_its_paper_size_for_every_seed(seed: int) -> None:
     _, table = build_split_scenes(spec, seed)
     assert len({str(i) for i in table.image_id}) == 30
     assert (table.action == "pick").sum() == 68 and (table.action == "place").sum() == 68
+
+
+def test_the_k_sensitivity_table() -> None:
+    from vgpi.eval.tables import place_k_table
+
+    rows = [
+        {
+            "pick_model": "ground truth",
+            "place_model": "rule",
+            "place_inference_at_k": {"1.0": 0.5, "1.5": 0.925, "2.0": 0.97},
+            "place_iou": 0.2,
+        }
+    ]
+    md = place_k_table(rows)
+    assert "| ground truth | rule | 50.0 | 92.5 | 97.0 | 20.0 |" in md

@@ -160,7 +160,7 @@ def reproduce(
     written["size_bias_json"] = str(write_json(runs, out / "size-bias" / "size_bias.json"))
     written["size_bias_png"] = str(plot(runs, out / "size-bias" / "size_bias.png"))
     from vgpi.commands.replay import run_replay
-    from vgpi.eval.tables import online_table
+    from vgpi.eval.tables import online_table, place_k_table
 
     pairs = []
     for method in METHODS:
@@ -174,6 +174,9 @@ def reproduce(
     )
     written["table3_tex"] = str(
         _write(out / "tables" / "table3.tex", online_table(replayed["rows"], "latex"))
+    )
+    written["place_k_md"] = str(
+        _write(out / "tables" / "place_k.md", place_k_table(replayed["rows"], "markdown"))
     )
     log(f"robot replay done ({time.perf_counter() - t0:.0f} s)")
     summary = {
