@@ -527,6 +527,18 @@ def scenes_from_arrow(table: pa.Table, with_images: bool = True) -> list[Scene]:
     return out
 
 
+def scene_ids(folder: str | Path, subset: str) -> list[str]:
+    """The image ids of one subset (`env1-train`, ...) of a built folder, without reading images."""
+    folder = Path(folder)
+    out: list[str] = []
+    for split in read_manifest(folder)["configs"][SCENES]:
+        t = pq.read_table(
+            folder / shard_path(SCENES, split), columns=["image_id", "subset"]
+        ).to_pydict()
+        out += [i for i, s in zip(t["image_id"], t["subset"]) if s == subset]
+    return sorted(out)
+
+
 def read_scenes(
     folder: str | Path,
     with_images: bool = True,

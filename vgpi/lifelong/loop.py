@@ -106,8 +106,10 @@ def run_loop(
         raise VgpiError(f"{data}: {config_name} has no rows from generator {config.method!r}")
     if config.drop_ambiguous:
         table = table.select(~ambiguous_rows(table))
-    scenes = hf.read_scenes(data, with_depth=False, image_ids=set(table.image_id.tolist()))
-    order = sorted(s for s in scenes if scenes[s].subset == f"{config.env}-train")  # arrival order
+    # every train image arrives, also one for which the generator made no instruction
+    arriving = hf.scene_ids(data, f"{config.env}-train")
+    scenes = hf.read_scenes(data, with_depth=False, image_ids=set(arriving))
+    order = sorted(arriving)  # arrival order
     steps = sorted({min(s, len(order)) for s in config.steps})
     rows_of = table.rows_by_image()
     get = init_get or Grounder(
