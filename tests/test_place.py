@@ -184,3 +184,19 @@ def test_the_k_sensitivity_table() -> None:
     ]
     md = place_k_table(rows)
     assert "| ground truth | rule | 50.0 | 92.5 | 97.0 | 20.0 |" in md
+
+
+def test_a_reference_that_grounds_to_nothing_is_a_failed_episode(sim_built: Path) -> None:
+    from vgpi.formats import hf
+
+    class Nothing:
+        name = "nothing"
+
+        def predict(self, scene, texts):
+            return np.full((len(texts), 4), np.nan)
+
+    table = hf.read_instructions(sim_built, "test-e")
+    scenes = hf.read_scenes(sim_built, image_ids=set(table.image_id.tolist()))
+    results = replay(Nothing(), None, table, scenes)
+    assert results and all(not r.place for r in results)
+    assert all("grounds to nothing" in r.reason for r in results)
