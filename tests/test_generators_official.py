@@ -277,3 +277,29 @@ def test_pseudoq_official_needs_the_class_dir(
     assert "needs --class-dir" in capsys.readouterr().err
     cls = _pseudoq_class_dir(tmp_path / "cls")
     assert main([*args, "--class-dir", str(cls), "--out", str(tmp_path / "o.parquet")]) == 0
+
+
+def test_official_rows_by_hand_through_an_official_detection_file(tmp_path: Path) -> None:
+    """The same hand-computed scene, written as the official detector writes its file
+    (`torch.save` of file_name -> [[class, [x1, y1, x2, y2, conf]], ...]), through the CLI."""
+    import pyarrow.parquet as pq
+    import torch
+
+    dets = {
+        "0000.png": [
+            ["cup", [30.0, 90.0, 50.0, 110.0, 0.9]],
+            ["cup", [140.0, 90.0, 160.0, 110.0, 0.8]],
+            ["cup", [290.0, 90.0, 310.0, 110.0, 0.7]],
+            ["bowl", [310.0, 50.0, 330.0, 70.0, 0.6]],
+            ["table", [0.0, 0.0, 372.0, 216.0, 0.95]],  # not in the class list, and too large
+        ]
+    }
+    torch.save(dets, tmp_path / "ENV1_train_train_pseudo_split0_detection_results.pth")
+    (tmp_path / "classes.txt").write_text("__background__\ncup\nbowl\n")
+    out = tmp_path / "o.parquet"
+    args = ["generate", "--method", "gvcci-official", "--class-list", str(tmp_path / "classes.txt")]
+    det = str(tmp_path / "ENV1_train_train_pseudo_split0_detection_results.pth")
+    assert main([*args, "--detections", det, "--image-size", "372x216", "--out", str(out)]) == 0
+    texts = pq.read_table(out).column("instruction").to_pylist()
+    assert len(texts) == 4 * 19 and texts.count("left cup") == 3 and "bowl behind of cup" in texts
+    assert "pick the cup on the right side of the table" in texts

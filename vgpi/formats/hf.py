@@ -136,21 +136,35 @@ def features(kind: str):  # -> datasets.Features
     raise ValueError(f"unknown table kind {kind!r}")
 
 
+# Arrays are built from numpy buffers where it matters: `pa.array` imports pandas on its first
+# call (0.2 s), which `vgpi generate` does not otherwise need.
+def _np_array(values: np.ndarray, kind: pa.DataType) -> pa.Array:
+    """A null-free numeric Arrow array over a numpy vector's memory."""
+    values = np.ascontiguousarray(values, kind.to_pandas_dtype())
+    return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(values)])
+
+
+def _str_array(values) -> pa.Array:
+    """A null-free string array from Python strings, without `pa.array`."""
+    encoded = [str(v).encode("utf-8") for v in values]
+    offsets = np.zeros(len(encoded) + 1, np.int64)
+    np.cumsum(np.fromiter(map(len, encoded), np.int64, len(encoded)), out=offsets[1:])
+    return pa.Array.from_buffers(
+        pa.large_string(),
+        len(encoded),
+        [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
+    ).cast(pa.string())
+
+
 def _box_array(boxes: np.ndarray) -> pa.Array:
     """Boxes as a fixed-size list column; a row without a box is four NaNs, never null, so that
     `ds.with_format("torch")` batches with the default collate."""
     boxes = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
-    return pa.FixedSizeListArray.from_arrays(pa.array(boxes.reshape(-1), pa.float32()), 4)
+    return pa.FixedSizeListArray.from_arrays(_np_array(boxes.reshape(-1), pa.float32()), 4)
 
 
 def _uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
-    if uid.dtype.kind in "iu":  # row numbers from a generator
-        import pyarrow.compute as pc
-
-        return pc.binary_join_element_wise(prefix, pc.cast(pa.array(uid), pa.string()), "")
-    return pa.array(
-        [prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist(), pa.string()
-    )
+    return _str_array([prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist())
 
 
 def instruction_arrow(
@@ -166,7 +180,7 @@ def instruction_arrow(
     """
     cols: dict[str, pa.Array] = {
         "uid": _uid_array(table.uid, uid_prefix),
-        "image_id": pa.array(table.image_id.tolist(), pa.string()),
+        "image_id": _str_array(table.image_id.tolist()),
     }
     if scenes is not None:
         rows = [scenes[i] for i in table.image_id]
@@ -178,15 +192,15 @@ def instruction_arrow(
         cols["height"] = pa.array([s.height for s in rows], pa.int32())
     cols.update(
         {
-            "action": pa.array(table.action.tolist(), pa.string()),
-            "instruction": pa.array(table.text.tolist(), pa.string()),
+            "action": _str_array(table.action.tolist()),
+            "instruction": _str_array(table.text.tolist()),
             "box": _box_array(table.box),
             "reference_box": _box_array(table.reference_box),
-            "preposition": pa.array(table.preposition.tolist(), pa.string()),
-            "generator": pa.array(table.generator.tolist(), pa.string()),
-            "generator_version": pa.array(table.generator_version.tolist(), pa.string()),
-            "template": pa.array(table.template.tolist(), pa.string()),
-            "target_instance": pa.array(table.target_instance, pa.int32()),
+            "preposition": _str_array(table.preposition.tolist()),
+            "generator": _str_array(table.generator.tolist()),
+            "generator_version": _str_array(table.generator_version.tolist()),
+            "template": _str_array(table.template.tolist()),
+            "target_instance": _np_array(table.target_instance, pa.int32()),
             "place_region": _box_array(table.place_region),
         }
     )
