@@ -757,3 +757,20 @@ def test_a_truncated_train_image_is_reported_under_its_source_path(
     err = [x for x in _no_traceback(capsys) if not x.startswith("vgpi build: found")]
     assert any(str(first) in line for line in err), err
     assert not any(".tmp-" in line for line in err)
+
+
+def test_overwrite_writes_beside_the_users_files_and_never_replaces_them(
+    src: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "site"
+    out.mkdir()
+    (out / "index.html").write_text("<html>mine</html>")
+    assert _build(src, out) == 2
+    assert _build(src, out, "--overwrite") == 0
+    assert (out / "index.html").read_text() == "<html>mine</html>"
+    assert (out / "manifest.json").is_file()
+    (out / "README.md").write_text("my own readme")
+    (out / "manifest.json").unlink()  # no longer a vgpi build: its README.md is the user's
+    assert _build(src, out, "--overwrite") == 2
+    assert (out / "README.md").read_text() == "my own readme"
+    assert "would replace it; refused" in capsys.readouterr().err

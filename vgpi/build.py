@@ -58,14 +58,19 @@ def _scene_environment_splits(scenes: list[Scene]) -> dict[str, list[Scene]]:
     return dict(sorted(out.items()))
 
 
-def write_dataset(inputs: BuildInputs, out: str | Path, version: str = DATASET_VERSION) -> Path:
-    """Write, validate and atomically move a dataset folder into place; return its path."""
+def write_dataset(
+    inputs: BuildInputs, out: str | Path, version: str = DATASET_VERSION, overwrite: bool = False
+) -> Path:
+    """Write, validate and atomically move a dataset folder into place; return its path.
+
+    `overwrite`: `out` may hold files vgpi did not write; they are kept (vgpi's files go in
+    beside them), and a build that would replace one of them is refused."""
     from tqdm.auto import tqdm
 
     from vgpi.validate import validate_folder
 
     out = Path(out)
-    check_target(out)
+    foreign = check_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
@@ -108,7 +113,10 @@ def write_dataset(inputs: BuildInputs, out: str | Path, version: str = DATASET_V
         problems = validate_folder(tmp)
         if problems:
             raise ValidationError([_from_temporary(p, tmp, out, inputs) for p in problems])
-        _swap_into_place(tmp, out)
+        if foreign:
+            _merge_into_place(tmp, out, foreign)
+        else:
+            _swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -131,33 +139,56 @@ def _from_temporary(problem: Problem, tmp: Path, out: Path, inputs: BuildInputs)
 VGPI_TOP_LEVEL = {hf.MANIFEST, "README.md"}
 
 
-def check_target(out: Path) -> None:
+def check_target(out: Path, overwrite: bool = False) -> list[str]:
     """Refuse an --out that is a file or a link, or a folder holding files vgpi did not write
-    (a build replaces its folder whole, so it never deletes anything of the user's)."""
+    (a build replaces its folder whole, so it never deletes anything of the user's); with
+    `overwrite`, return those files instead (they are kept beside the build)."""
     if out.is_symlink():
         raise VgpiError(f"{out}: is a symbolic link; give the real folder as --out")
     if out.exists() and not out.is_dir():
         raise VgpiError(f"{out}: exists and is not a folder; choose another --out")
     if not out.is_dir() or not any(out.iterdir()):
-        return
-    manifest_path = out / hf.MANIFEST
-    if not manifest_path.is_file():
-        raise VgpiError(f"{out}: exists and is not a vgpi dataset folder; choose another --out")
-    try:
-        listed = set(hf.read_manifest(out).get("files", {})) | VGPI_TOP_LEVEL
-    except VgpiError:
+        return []
+    listed: set[str] = set()
+    if (out / hf.MANIFEST).is_file():
+        try:
+            listed = set(hf.read_manifest(out).get("files", {})) | VGPI_TOP_LEVEL
+        except VgpiError:
+            if not overwrite:
+                raise VgpiError(
+                    f"{out}: its manifest is unreadable; remove the folder or choose another --out"
+                ) from None
+    elif not overwrite:
         raise VgpiError(
-            f"{out}: its manifest is unreadable; remove the folder or choose another --out"
-        ) from None
+            f"{out}: exists and is not a vgpi dataset folder; choose another --out "
+            "(or --overwrite to write the build beside its files)"
+        )
+    foreign = []
     for p in sorted(out.rglob("*")):
-        rel = str(p.relative_to(out)).replace("\\", "/")
         if p.is_dir() and not p.is_symlink():
             continue
+        rel = p.relative_to(out).as_posix()
         if rel not in listed:
-            raise VgpiError(
-                f"{out}: holds {rel}, which vgpi did not write; remove it or choose another --out "
-                "(a build replaces the whole folder)"
-            )
+            foreign.append(rel)
+    if foreign and not overwrite:
+        raise VgpiError(
+            f"{out}: holds {foreign[0]}, which vgpi did not write; remove it, choose another "
+            "--out, or --overwrite to keep it beside the build"
+        )
+    return foreign
+
+
+def _merge_into_place(tmp: Path, out: Path, foreign: list[str]) -> None:
+    """Move the build's files into `out` beside the user's own, which stay untouched."""
+    new = sorted(p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file())
+    clash = sorted(set(new) & set(foreign))
+    if clash:
+        raise VgpiError(f"{out}: {clash[0]} is not vgpi's and the build would replace it; refused")
+    for rel in new:
+        target = out / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp / rel, target)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def remove_stale_temporaries(out: Path) -> None:
@@ -198,6 +229,7 @@ def build_official(
     out: str | Path | None = None,
     version: str = DATASET_VERSION,
     log: Callable[[str], None] | None = None,
+    overwrite: bool = False,
 ) -> Path:
     """`vgpi build --source DIR`: read, report every problem of the source, write and validate."""
     problems: list[Problem] = []
@@ -205,4 +237,4 @@ def build_official(
     if problems:
         raise ValidationError(problems)
     target = Path(out) if out is not None else default_home() / f"vgpi-{version}"
-    return write_dataset(inputs, target, version)
+    return write_dataset(inputs, target, version, overwrite)

@@ -47,7 +47,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if args.source is None:
         from vgpi.sim import SIM_VERSION, build_sim
 
-        out = build_sim(args.out, args.seed, args.scale, args.version or SIM_VERSION)
+        out = build_sim(
+            args.out, args.seed, args.scale, args.version or SIM_VERSION, args.overwrite
+        )
     else:
         from vgpi.build import DATASET_VERSION, build_official
 
@@ -56,6 +58,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             args.out,
             args.version or DATASET_VERSION,
             log=lambda m: print(f"vgpi build: {m}", file=sys.stderr),
+            overwrite=args.overwrite,
         )
     print(out)
     return 0
@@ -401,6 +404,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--problems-file", type=Path, help="write every problem found here (the screen shows 50)"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into an --out that holds other files; they are kept, never replaced",
     )
     p.set_defaults(func=_cmd_build)
 

@@ -43,8 +43,12 @@ def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) ->
 
 
 def build_sim(
-    out: str | Path | None = None, seed: int = 0, scale: float = 1.0, version: str = SIM_VERSION
+    out: str | Path | None = None,
+    seed: int = 0,
+    scale: float = 1.0,
+    version: str = SIM_VERSION,
+    overwrite: bool = False,
 ) -> Path:
     """`vgpi build` with no source: render, detect, annotate, write and validate VGPI-Sim."""
     target = Path(out) if out is not None else default_home() / f"vgpi-sim-{version}"
-    return write_dataset(sim_inputs(seed, scale), target, version)
+    return write_dataset(sim_inputs(seed, scale), target, version, overwrite)
