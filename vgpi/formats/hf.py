@@ -145,14 +145,21 @@ def _np_array(values: np.ndarray, kind: pa.DataType) -> pa.Array:
 
 
 def _str_array(values) -> pa.Array:
-    """A null-free string array from Python strings, without `pa.array`."""
-    encoded = [str(v).encode("utf-8") for v in values]
-    offsets = np.zeros(len(encoded) + 1, np.int64)
-    np.cumsum(np.fromiter(map(len, encoded), np.int64, len(encoded)), out=offsets[1:])
+    """A null-free string array from Python strings, without `pa.array`: one join and one
+    encode for the whole column when it is ASCII (byte lengths = string lengths)."""
+    values = [v if isinstance(v, str) else str(v) for v in values]
+    joined = "".join(values)
+    if joined.isascii():
+        data = joined.encode("ascii")
+        lengths = np.fromiter(map(len, values), np.int64, len(values))
+    else:
+        encoded = [v.encode("utf-8") for v in values]
+        data = b"".join(encoded)
+        lengths = np.fromiter(map(len, encoded), np.int64, len(encoded))
+    offsets = np.zeros(len(values) + 1, np.int64)
+    np.cumsum(lengths, out=offsets[1:])
     return pa.Array.from_buffers(
-        pa.large_string(),
-        len(encoded),
-        [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
+        pa.large_string(), len(values), [None, pa.py_buffer(offsets), pa.py_buffer(data)]
     ).cast(pa.string())
 
 
