@@ -38,7 +38,8 @@ it does not do what the paper says, each with its effect on the 540 real ENV1 de
 
 `drop_ambiguous` (off by default, `vgpi generate --drop-ambiguous`) leaves out expressions that
 the generator also makes for another object of the image: 23.8% of the default's pick texts,
-19.3% of the official script's (98,204 pick rows remain).
+19.3% of the official script's (98,204 pick rows remain). On val it changed GET's precision by
++6.3 (step 135) and +1.1 (step 540) points, neither significant, so the default keeps them.
 """
 
 from __future__ import annotations
