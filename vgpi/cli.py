@@ -182,7 +182,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     elif args.model is not None:
         from vgpi.model_loading import load_model
 
-        model, meta = load_model(args.model, args.seed)
+        model, meta = load_model(
+            args.model, args.seed, args.device, args.snap_to_proposal, args.trust_remote_code
+        )
     else:
         raise SystemExit("vgpi eval: give --model M or --predictions FILE.jsonl")
     meta.update(_tags(args.tag))
@@ -459,7 +461,7 @@ def make_parser() -> argparse.ArgumentParser:
     p = add("eval", "Score a model's boxes on test splits (precision@0.5 with a 95% CI).")
     p.add_argument(
         "--model",
-        help="largest-box, random-proposal, lexical, a .pt file, module:object or a plug-in",
+        help="largest-box, random-proposal, lexical, a .pt / .pt2 file, hf:<folder>, module:object or a plug-in",
     )
     p.add_argument(
         "--predictions", type=Path, help='JSONL of {"uid", "box"} from a model run elsewhere'
@@ -489,6 +491,17 @@ def make_parser() -> argparse.ArgumentParser:
         help="--predictions: boxes are fractions of the image width and height",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="hf: models: cpu or cuda")
+    p.add_argument(
+        "--snap-to-proposal",
+        action="store_true",
+        help="hf: models: answer the detector proposal that overlaps the model's box most",
+    )
+    p.add_argument(
+        "--trust-remote-code",
+        action="store_true",
+        help="hf: models that ship their own code (Florence-2): run it",
+    )
     p.add_argument(
         "--timeout",
         type=float,

@@ -131,8 +131,20 @@ def _module_identity(module_name: str) -> dict:
     return out
 
 
-def load_model(spec: str, seed: int = 0) -> tuple[GroundingModel, dict]:
-    """The model and its identity (name, label, kind, sha256 of its file, version, tags)."""
+def load_model(
+    spec: str,
+    seed: int = 0,
+    device: str = "cpu",
+    snap: bool = False,
+    trust_remote_code: bool = False,
+) -> tuple[GroundingModel, dict]:
+    """The model and its identity (name, label, kind, sha256 of its file, version, tags).
+    `hf:<folder or id>` is a `transformers` grounding model (`vgpi.models.hf`)."""
+    if spec.startswith("hf:"):
+        from vgpi.models.hf import HFGrounder
+
+        model = HFGrounder(spec[3:], device, snap, trust_remote_code)
+        return model, dict(model.identity)
     if spec in BASELINES:
         cls = BASELINES[spec]
         model = cls(seed) if spec == "random-proposal" else cls()

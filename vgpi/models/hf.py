@@ -1,0 +1,159 @@
+"""Pretrained grounding models from Hugging Face `transformers` behind vgpi's grounding interface:
+`vgpi eval --model hf:<folder or hub id>`. The adapter is chosen from the checkpoint's
+`config.model_type`; nothing is downloaded unless the id is not a local folder and the hub is
+reachable (vgpi's tests build tiny random models from configs; no real weights were run here).
+
+Supported now: Grounding DINO and MM-Grounding-DINO (`grounding-dino`,
+`AutoModelForZeroShotObjectDetection`), pre- and post-processed as their model card documents
+(lower-case text ending in ".", `post_process_grounded_object_detection`, the highest-scoring box
+for the phrase). With `snap`, the answer moves to the detector proposal that overlaps it most,
+as GET chooses among proposals.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from vgpi.boxes import box_iou
+from vgpi.errors import VgpiError
+from vgpi.model import Scene
+
+ADAPTERS = {"grounding-dino": "grounding-dino", "mm-grounding-dino": "grounding-dino"}
+KNOWN_ELSEWHERE = ("owlv2", "owlvit", "kosmos-2", "florence2")  # the next adapters to write
+
+
+def grounding_dino_text(text: str) -> str:
+    """The model card's text format: lower case, ending with a period."""
+    t = " ".join(text.lower().split()).rstrip(".")
+    return t + "."
+
+
+def best_box(boxes: np.ndarray, scores: np.ndarray, width: int, height: int) -> np.ndarray:
+    """The highest-scoring box, clipped to the image; the whole image when there is none."""
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    scores = np.asarray(scores, np.float64).reshape(-1)
+    if len(boxes) == 0:
+        return np.array([0.0, 0.0, width, height])
+    b = boxes[int(np.argmax(scores))].copy()
+    b[[0, 2]] = np.clip(b[[0, 2]], 0, width)
+    b[[1, 3]] = np.clip(b[[1, 3]], 0, height)
+    return b
+
+
+def snap_to_proposal(box: np.ndarray, proposals: np.ndarray) -> np.ndarray:
+    """The proposal that overlaps `box` most (the box itself when there is no proposal)."""
+    if len(proposals) == 0:
+        return np.asarray(box, np.float64)
+    iou = box_iou(np.asarray(box, np.float64)[None], np.asarray(proposals, np.float64))[0]
+    return np.asarray(proposals[int(np.argmax(iou))], np.float64)
+
+
+def _weights_sha256(folder: Path) -> str | None:
+    from vgpi.formats.hf import sha256_file
+
+    files = sorted(folder.glob("*.safetensors")) + sorted(folder.glob("*.bin"))
+    if not files:
+        return None
+    if len(files) == 1:
+        return sha256_file(files[0])
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f"{f.name}:{sha256_file(f)}\n".encode())
+    return h.hexdigest()
+
+
+class HFGrounder:
+    """A `transformers` grounding model answering one box per instruction."""
+
+    def __init__(
+        self,
+        spec: str,
+        device: str = "cpu",
+        snap: bool = False,
+        trust_remote_code: bool = False,
+    ) -> None:
+        try:
+            from transformers import AutoConfig
+        except ImportError:
+            raise VgpiError("hf: models need the `transformers` package") from None
+        self.path = spec
+        local = Path(spec).is_dir()
+        if local and not (Path(spec) / "config.json").is_file():
+            raise VgpiError(f"hf:{spec}: a folder without config.json (save_pretrained writes one)")
+        try:
+            config = AutoConfig.from_pretrained(
+                spec, local_files_only=local, trust_remote_code=trust_remote_code
+            )
+        except ValueError as exc:
+            if "trust_remote_code" in str(exc):
+                raise VgpiError(
+                    f"hf:{spec}: the model needs its own code; pass --trust-remote-code if you trust it"
+                ) from None
+            raise VgpiError(
+                f"hf:{spec}: not a transformers checkpoint ({str(exc)[:120]})"
+            ) from None
+        except OSError as exc:
+            raise VgpiError(
+                f"hf:{spec}: cannot read the checkpoint ({str(exc).splitlines()[0][:160]})"
+            ) from None
+        kind = ADAPTERS.get(config.model_type)
+        if kind is None:
+            soon = " (an adapter is planned)" if config.model_type in KNOWN_ELSEWHERE else ""
+            raise VgpiError(
+                f"hf:{spec}: model_type {config.model_type!r} has no adapter{soon}; "
+                f"supported: {', '.join(sorted(ADAPTERS))}"
+            )
+        from transformers import AutoModelForZeroShotObjectDetection, AutoProcessor
+
+        self.processor = AutoProcessor.from_pretrained(spec, local_files_only=local)
+        self.model = AutoModelForZeroShotObjectDetection.from_pretrained(
+            spec, local_files_only=local
+        ).eval()
+        self.device = device
+        self.model.to(device)
+        self.snap = snap
+        self.needs_proposals = snap
+        self.kind = kind
+        self.model_type = config.model_type
+        self.name = f"hf:{Path(spec).name if local else spec}"
+        self.identity = {
+            "name": self.name,
+            "label": self.name,
+            "kind": "hf",
+            "model_type": config.model_type,
+            "revision": getattr(config, "_commit_hash", None),
+            "sha256": _weights_sha256(Path(spec)) if local else None,
+            "snap_to_proposal": snap,
+        }
+
+    def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
+        import torch
+        from PIL import Image
+
+        with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
+            image = im.convert("RGB")
+        out = np.zeros((len(texts), 4), np.float64)
+        for k, text in enumerate(texts):
+            inputs = self.processor(
+                images=image, text=grounding_dino_text(text), return_tensors="pt"
+            )
+            inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+            with torch.no_grad():
+                raw = self.model(**inputs)
+            res = self.processor.post_process_grounded_object_detection(
+                raw,
+                inputs["input_ids"],
+                threshold=0.0,
+                text_threshold=0.0,
+                target_sizes=[(scene.height, scene.width)],
+            )[0]
+            box = best_box(
+                res["boxes"].cpu().numpy(), res["scores"].cpu().numpy(), scene.width, scene.height
+            )
+            out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
+        return out
