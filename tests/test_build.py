@@ -9,6 +9,7 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vgpi.cli import main
@@ -218,3 +219,34 @@ def test_validate_reports_every_problem(
         and "line 4: box" in err
         and "Test-E.pth: record 2" in err
     )
+
+
+def test_release_attribute_detections_reach_the_scenes_detections(
+    release: Path, tmp_path: Path
+) -> None:
+    """The official attribute file (float32 scores over the vocabulary) next to the detection
+    file: the built scenes' detections carry the attributes, as VGPI-Sim's do, so lexical and GET
+    see them (they used to stay in `attribute_detections` only)."""
+    import torch
+
+    src = tmp_path / "src"
+    shutil.copytree(release, src)
+    vocab = ["red", "blue", "white"]
+    (src / "attributes_vocab.txt").write_text("".join(v + "\n" for v in vocab))
+    det_dir = src / "detection_results" / "ENV1_train"
+    dets = torch.load(
+        det_dir / "ENV1_train_train_pseudo_split0_detection_results.pth", weights_only=True
+    )
+    scores = np.array([0.9, 0.05, 0.05], np.float32)
+    attr = {k: [[c, b, scores] for c, b in v] for k, v in dets.items()}
+    torch.save(attr, det_dir / "ENV1_train_train_pseudo_split0_attr_detection_results.pth")
+    out = build_official_quiet(src, tmp_path / "out")
+    scenes = hf.read_scenes(out, with_images=False, with_depth=False)
+    s = next(s for s in scenes.values() if s.subset == "env1-train")
+    assert len(s.detections) and set(s.detections.attributes) == {"red"}
+
+
+def build_official_quiet(src: Path, out: Path) -> Path:
+    from vgpi.build import build_official
+
+    return build_official(src, out)

@@ -52,3 +52,26 @@ def test_instruction_table_round_trip() -> None:
     assert table[0].reference_box is None
     assert table[1].reference_box.tolist() == [3, 3, 4, 4]
     assert len(InstructionTable.concat([table, table]).select(np.array([0, 3]))) == 2
+
+
+def test_attribute_detections_reach_the_detections() -> None:
+    import numpy as np
+
+    from vgpi.model import Detections
+
+    det = Detections(
+        np.array([[0, 0, 10, 10], [50, 50, 60, 60]], np.float32),
+        ("cup", "ball"),
+        np.array([0.9, 0.8]),
+    )
+    attr = Detections(
+        np.array([[1, 1, 10, 10], [50, 50, 60, 60], [0, 0, 10, 10]], np.float32),
+        ("cup", "bowl", "cup"),
+        np.array([0.7, 0.7, 0.7]),
+        ("red", "blue", "white"),
+        np.array([0.9, 0.9, 0.3]),
+    )
+    merged = det.with_attributes_from(attr)
+    # the cup takes "red" (the same class, score over 0.4; "white" scores too low); the ball
+    # gets nothing from a bowl
+    assert merged.attributes == ("red", "") and merged.attribute_scores[0] == np.float32(0.9)

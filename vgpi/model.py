@@ -63,6 +63,26 @@ class Detections:
     def __len__(self) -> int:
         return len(self.boxes)
 
+    def with_attributes_from(
+        self, other: Detections, min_iou: float = 0.5, min_score: float = 0.4
+    ) -> Detections:
+        """These detections, each without an attribute taking the attribute of the most
+        overlapping detection of `other` of the same class (IoU > `min_iou`, attribute score >
+        `min_score`): how an attribute detector's output reaches the models."""
+        from vgpi.boxes import box_iou
+
+        if len(self) == 0 or len(other) == 0:
+            return self
+        iou = box_iou(self.boxes, other.boxes)
+        same = np.array(self.labels, object)[:, None] == np.array(other.labels, object)[None, :]
+        iou[~same | (other.attribute_scores[None, :] <= min_score)] = 0.0
+        best = iou.argmax(1)
+        attrs, scores = list(self.attributes), self.attribute_scores.copy()
+        for i, j in enumerate(best.tolist()):
+            if not attrs[i] and iou[i, j] > min_iou and other.attributes[j]:
+                attrs[i], scores[i] = other.attributes[j], other.attribute_scores[j]
+        return Detections(self.boxes, self.labels, self.scores, tuple(attrs), scores)
+
     def __getitem__(self, index: np.ndarray | slice | list[int]) -> Detections:
         """Select detections by a boolean mask, an index array or a slice."""
         idx = np.arange(len(self))[index]

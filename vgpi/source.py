@@ -175,6 +175,11 @@ def read_official_source(
                 scenes[image_id] = dataclasses.replace(
                     s, **({"attribute_detections": d} if attr else {"detections": d})
                 )
+    for image_id, s in scenes.items():  # attribute detections reach the models' detections
+        if s.attribute_detections is not None and len(s.detections):
+            scenes[image_id] = dataclasses.replace(
+                s, detections=s.detections.with_attributes_from(s.attribute_detections)
+            )
     if log is not None:
         log(f"found {len(found)}: " + ", ".join(found))
     return BuildInputs(
