@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -24,17 +23,9 @@ def main() -> None:
     run = Path(sys.argv[1] if len(sys.argv) > 1 else "vgpi-reproduce")
     readme = Path(sys.argv[2] if len(sys.argv) > 2 else "README.md")
     meta = json.loads((run / "reproduce.json").read_text())
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
-    ).stdout.strip()
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"],
-        capture_output=True,
-        text=True,
-        check=False,
-    ).stdout.strip()
+    commit = meta.get("commit") or "unknown commit"
     stamp = (
-        f"_Written by `make tables` from `{run}` (commit {commit}{' + local changes' if dirty else ''}, "
+        f"_Written by `make tables` from `{run}` (commit {commit}, "
         f"seed {meta['seed']}{', quick' if meta['quick'] else ''}, {meta['seconds']:.0f} s)._"
     )
     text = readme.read_text(encoding="utf-8")

@@ -39,6 +39,30 @@ def _write(path: Path, text: str) -> Path:
     return write_text(path, text)
 
 
+def _git_commit() -> str | None:
+    """The checkout's commit (with `+` when it has local changes), for the tables' stamp."""
+    import subprocess
+
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+" if dirty else "")
+
+
 def minilm_available() -> bool:
     """Whether the optional MiniLM package is installed (checked before any work)."""
     from importlib.util import find_spec
@@ -180,6 +204,7 @@ def reproduce(
     )
     log(f"robot replay done ({time.perf_counter() - t0:.0f} s)")
     summary = {
+        "commit": _git_commit(),
         "seconds": round(time.perf_counter() - t0, 1),
         "quick": quick,
         "seed": seed,
