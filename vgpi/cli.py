@@ -19,6 +19,7 @@ EXAMPLES = {
     "train": "vgpi train --env env1 --method gvcci --data vgpi-data/vgpi-sim-1.0.0 --out runs/gvcci-env1",
     "reproduce": "vgpi reproduce --quick --out vgpi-reproduce",
     "replay": "vgpi replay --pick-model get.pt --place-model set.pt --data vgpi-data/vgpi-sim-1.0.0 --split test-e --out replay",
+    "detect": "vgpi detect --detector hf:IDEA-Research/grounding-dino-tiny --images my_robot/ --out det.pth --attributes-out attr.pth --attribute-vocab attributes_vocab.txt",
     "export": "vgpi export vgpi-data/vgpi-1.0.0 --config test-h --format ofa --out Test-H.tsv",
 }
 
@@ -144,6 +145,37 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     )
     for out in outs:
         print(out)
+    return 0
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from vgpi.commands.detect import GroundingDinoDetector, detect_images, image_inputs
+    from vgpi.errors import VgpiError
+    from vgpi.formats.pth import save_pth
+
+    if not args.detector.startswith("hf:"):
+        raise VgpiError(f"--detector {args.detector}: give hf:<folder or hub id> (Grounding DINO)")
+    if args.classes is not None:
+        classes = [
+            c.strip() for c in args.classes.read_text(encoding="utf-8").splitlines() if c.strip()
+        ]
+    else:
+        from vgpi.generators.preprocess import load_class_list
+
+        classes = sorted(load_class_list())
+    vocab = None
+    if args.attributes_out is not None:
+        if args.attribute_vocab is None:
+            raise VgpiError("--attributes-out needs --attribute-vocab (attributes_vocab.txt)")
+        from vgpi.formats.official import read_attribute_vocab
+
+        vocab = read_attribute_vocab(args.attribute_vocab)
+    images, n = image_inputs(args.images, args.data, args.subset)
+    detector = GroundingDinoDetector(args.detector[3:], classes, args.device)
+    dets, attrs = detect_images(images, detector, vocab, total=n)
+    print(save_pth(dets, args.out))
+    if attrs is not None:
+        print(save_pth(attrs, args.attributes_out))
     return 0
 
 
@@ -457,6 +489,27 @@ def make_parser() -> argparse.ArgumentParser:
         help="gvcci-official / pseudoq-official: the script's seeded random.sample of N per image; default all",
     )
     p.set_defaults(func=_cmd_generate)
+
+    p = add(
+        "detect",
+        "Detect objects (and colour attributes) in images: the official detection file formats.",
+    )
+    p.add_argument("--detector", required=True, help="hf:<folder or hub id> (Grounding DINO)")
+    p.add_argument("--images", type=Path, help="a folder of PNG / JPEG images")
+    p.add_argument("--data", type=Path, help="or a built folder: its scenes' images")
+    p.add_argument("--subset", help="with --data: one subset (env1-train, ...)")
+    p.add_argument(
+        "--classes",
+        type=Path,
+        help="the prompt's classes, one a line (default: vgpi's manipulable classes)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="the detection .pth")
+    p.add_argument("--attributes-out", type=Path, help="the attribute detection .pth (colours)")
+    p.add_argument(
+        "--attribute-vocab", type=Path, help="attributes_vocab.txt naming the score rows"
+    )
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_cmd_detect)
 
     p = add("eval", "Score a model's boxes on test splits (precision@0.5 with a 95% CI).")
     p.add_argument(
