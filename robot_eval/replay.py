@@ -24,6 +24,7 @@ code's pixel offsets (`--place-rule official`, scaled isotropically).
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,7 @@ class ReplayConfig:
     k: float = DISTANCE_K  # the judges' distance: k x the reference's size
     strict: bool = False  # keep half the picked object's radius clear around the place point
     box_scale: float = 1.0  # scale predicted pick boxes about their centre (study of tight boxes)
+    depth: str = "ideal"  # "noisy": the RGB-D camera's errors (robot_eval/sensor.py)
     seed: int = 0
 
 
@@ -91,8 +93,36 @@ def _aabb_distance(p: np.ndarray, centers: np.ndarray, extents: np.ndarray) -> n
     return np.linalg.norm(d, axis=1)
 
 
+def surface_points(scene: Scene) -> dict[int, np.ndarray]:
+    """Every visible surface (world points) from the ideal depth and the instance map: each
+    object's under its instance id, the table and background under 0 (every 2nd pixel)."""
+    pts = organized_points(scene.depth, scene.intrinsics)  # type: ignore[arg-type]
+    ids = scene.instance_map
+    out: dict[int, np.ndarray] = {}
+    for k in np.unique(ids).tolist():  # type: ignore[arg-type]
+        mask = ids == k
+        if k == 0:
+            mask &= (np.indices(mask.shape).sum(0) % 2) == 0
+        p = pts[mask]
+        p = p[np.isfinite(p).all(1)]
+        out[int(k)] = p @ scene.camera_pose[:3, :3].T + scene.camera_pose[:3, 3]  # type: ignore[index]
+    return out
+
+
+def pick_on_surface(point: np.ndarray | None, target: int, surfaces: dict[int, np.ndarray]) -> bool:
+    """The surface nearest to the pick point is the target's (not the table's, not another
+    object's): a centroid over bare table inside the target's footprint fails."""
+    if point is None or target not in surfaces or not len(surfaces[target]):
+        return False
+    dist = {
+        k: float(np.min(np.linalg.norm(p - point, axis=1))) for k, p in surfaces.items() if len(p)
+    }
+    return dist[target] <= min(dist.values()) + 1e-9
+
+
 def pick_succeeds(point: np.ndarray | None, target: int, scene: Scene, tolerance: float) -> bool:
-    """Inside the target's 3D box (+ tolerance) and nearer to it than to any other object."""
+    """Inside the target's 3D box (+ tolerance) and nearer to it than to any other object (the
+    fallback when the scene has no instance map)."""
     if point is None or scene.objects is None:
         return False
     ids = scene.objects.instance_ids
@@ -208,6 +238,7 @@ def replay(
     out: list[EpisodeResult] = []
     planes: dict[str, np.ndarray] = {}
     clouds: dict[str, np.ndarray] = {}
+    surfaces: dict[str, dict[int, np.ndarray]] = {}
     for i, j in episodes(table):
         scene = scenes[str(table.image_id[i])]
         if scene.depth is None or scene.intrinsics is None or scene.camera_pose is None:
@@ -228,8 +259,17 @@ def replay(
             )
             continue
         if scene.image_id not in clouds:
-            clouds[scene.image_id] = organized_points(scene.depth, scene.intrinsics)
+            depth = scene.depth
+            if config.depth == "noisy":
+                from vgpi.robot_eval.sensor import noisy_depth
+
+                rgb = _rgb(scene) if scene.image is not None else None
+                seed = zlib.crc32(f"{config.seed}:{scene.image_id}".encode())  # per scene
+                depth = noisy_depth(scene.depth, seed, rgb)
+            clouds[scene.image_id] = organized_points(depth, scene.intrinsics)
             planes[scene.image_id] = scene_table_plane(clouds[scene.image_id], config.seed)
+            if scene.instance_map is not None:
+                surfaces[scene.image_id] = surface_points(scene)
         points, plane = clouds[scene.image_id], planes[scene.image_id]
         pick_box = np.asarray(pick_model.predict(scene, [str(table.text[i])]), np.float32).reshape(
             4
@@ -294,7 +334,12 @@ def replay(
             np.isfinite(place_box).all()
             and paired_iou(place_box[None], table.box[j][None])[0] > 0.5
         )
-        p_ok = pick_succeeds(pick_world, target, scene, config.gripper_tolerance)
+        if scene.image_id in surfaces:
+            p_ok = pick_succeeds(
+                pick_world, target, scene, config.gripper_tolerance
+            ) and pick_on_surface(pick_world, target, surfaces[scene.image_id])
+        else:
+            p_ok = pick_succeeds(pick_world, target, scene, config.gripper_tolerance)
         reason = picked.reason or ("" if p_ok else "pick point not on the target")
         if not pl_ok:
             reason = "; ".join(r for r in (reason, place_reason) if r)
@@ -316,6 +361,15 @@ def replay(
             )
         )
     return out
+
+
+def _rgb(scene: Scene) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
+        return np.asarray(im.convert("RGB"))
 
 
 def _answer(model, scene: Scene, text: str) -> np.ndarray | None:

@@ -108,3 +108,42 @@ def test_replay_cli_writes_table_results_and_figures(
     for png in res["failure_figures"]:
         assert Path(png).read_bytes()[:4] == b"\x89PNG"
     assert main(["table", "online", str(tmp_path / "results.json")]) == 0
+
+
+def test_the_sensor_model_follows_its_sources() -> None:
+    from vgpi.robot_eval.sensor import DepthNoise, noisy_depth
+
+    depth = np.full((200, 200), 1.0, np.float32)
+    depth[:, 100:] = 0.6  # a step: an edge between two surfaces
+    out = noisy_depth(depth, seed=3)
+    again = noisy_depth(depth, seed=3)
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(again))  # seeded
+    far = out[:, 10:90][np.isfinite(out[:, 10:90])]
+    n = DepthNoise()
+    expected = n.sigma0 + n.sigma2 * (1.0 - n.z0) ** 2
+    assert np.std(far - 1.0) == pytest.approx(expected, rel=0.15)  # sigma(z) grows with z^2
+    assert np.allclose(far * 1000, np.round(far * 1000), atol=1e-3)  # 1 mm steps
+    assert 0.005 < np.isnan(out[:, 10:90]).mean() < 0.02  # random holes
+    edge = out[:, 98:102]
+    assert np.isnan(edge).mean() > np.isnan(out[:, 10:90]).mean()  # shadow at the edge
+    dark = noisy_depth(depth, 3, rgb=np.zeros((200, 200, 3), np.uint8))
+    assert np.isnan(dark).mean() > 0.4  # the pattern is lost on dark surfaces
+
+
+def test_the_pick_test_refuses_bare_table_inside_the_footprint(sim_built: Path) -> None:
+    from vgpi.formats import hf
+    from vgpi.robot_eval.replay import pick_on_surface, pick_succeeds, surface_points
+
+    table = hf.read_instructions(sim_built, "test-e")
+    scenes = hf.read_scenes(sim_built, image_ids=set(table.image_id.tolist()))
+    i = int(np.flatnonzero(table.action == "pick")[0])
+    scene = scenes[str(table.image_id[i])]
+    target = int(table.target_instance[i])
+    k = int(np.flatnonzero(scene.objects.instance_ids == target)[0])
+    c, e = scene.objects.centers[k].astype(np.float64), scene.objects.extents[k].astype(np.float64)
+    corner = np.array([c[0] + e[0] / 2, c[1] - e[1] / 2, 0.0])  # a table point at the box corner
+    surfaces = surface_points(scene)
+    assert pick_succeeds(corner, target, scene, 0.015)  # the old test accepted it
+    assert not pick_on_surface(corner, target, surfaces)  # the table's surface is nearer
+    centre = surfaces[target].mean(0)  # the centroid of the target's own points passes
+    assert pick_on_surface(centre, target, surfaces)

@@ -344,6 +344,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         place_rule=args.place_rule,
         k=args.k,
         strict=args.strict,
+        depth=args.depth,
     )
     summary = run_replay(
         [(args.pick_model, args.place_model)], args.data, args.split, args.out, config
@@ -668,6 +669,12 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--k", type=float, default=1.5, help="the judges' distance: k x the reference's size"
+    )
+    p.add_argument(
+        "--depth",
+        choices=("ideal", "noisy"),
+        default="ideal",
+        help="noisy: the RGB-D camera's errors (robot_eval/sensor.py) in the point clouds",
     )
     p.add_argument(
         "--strict",
