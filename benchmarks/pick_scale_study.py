@@ -6,7 +6,8 @@ centre, ideal vs noisy depth, whole-scene vs per-box table removal (docs/benchma
 
 from __future__ import annotations
 
-import sys, numpy as np
+import sys
+
 from vgpi.formats import hf
 from vgpi.robot_eval.replay import GroundTruthPicker, GroundTruthPlacer, ReplayConfig, rates, replay
 
