@@ -19,11 +19,14 @@ from vgpi.formats import hf
 from vgpi.robot_eval.geometry import organized_points, pick_point, points_in_box, scene_table_plane
 from vgpi.robot_eval.replay import (
     GroundTruthPicker,
+    GroundTruthPlacer,
     ReplayConfig,
     episodes,
+    pick_on_surface,
     pick_succeeds,
     rates,
     replay,
+    surface_points,
 )
 
 
@@ -65,6 +68,7 @@ def main() -> None:
     timings = {"official-style loop": 0.0, "vgpi per box": 0.0, "vgpi scene fit": 0.0}
     success = dict.fromkeys(timings, 0)
     plane_cache = {}
+    surface_cache = {}
     for i, _ in pairs:
         s = scenes[str(table.image_id[i])]
         pts = organized_points(s.depth, s.intrinsics)
@@ -78,17 +82,30 @@ def main() -> None:
         t0 = time.perf_counter()
         p = official_style_pick(pts, box, up, rng)
         timings["official-style loop"] += time.perf_counter() - t0
-        success["official-style loop"] += pick_succeeds(world(p), target, s, 0.015)
+        if s.image_id not in surface_cache:
+            surface_cache[s.image_id] = surface_points(s)
+
+        def ok(point, s=s, target=target):
+            q = world(point)
+            return pick_succeeds(q, target, s, 0.015) and pick_on_surface(
+                q, target, surface_cache[s.image_id]
+            )
+
+        success["official-style loop"] += ok(p)
         t0 = time.perf_counter()
-        if s.image_id not in plane_cache:  # once per scene, charged to the scene-fit row
+        if s.image_id not in plane_cache:  # once per scene, charged to both rows that use it
             plane_cache[s.image_id] = scene_table_plane(pts)
+            fit = time.perf_counter() - t0
+            timings["vgpi per box"] += fit
+            timings["vgpi scene fit"] += fit
+            t0 = time.perf_counter()
         r = pick_point(pts, box, "scene", plane_cache[s.image_id])
         timings["vgpi scene fit"] += time.perf_counter() - t0
-        success["vgpi scene fit"] += pick_succeeds(world(r.point), target, s, 0.015)
+        success["vgpi scene fit"] += ok(r.point)
         t0 = time.perf_counter()  # per box: the table's orientation (not its position) as prior
         r = pick_point(pts, box, "box", plane_cache[s.image_id])
         timings["vgpi per box"] += time.perf_counter() - t0
-        success["vgpi per box"] += pick_succeeds(world(r.point), target, s, 0.015)
+        success["vgpi per box"] += ok(r.point)
     n = len(pairs)
     base = timings["official-style loop"] / n
     for k in timings:
@@ -98,7 +115,7 @@ def main() -> None:
         )
     gt = GroundTruthPicker(table)
     t0 = time.perf_counter()
-    r = rates(replay(gt, gt, table, scenes, ReplayConfig()))
+    r = rates(replay(gt, GroundTruthPlacer(table), table, scenes, ReplayConfig()))
     print(
         f"whole Test-E replay ({n} episodes, ground-truth boxes, scene fit): {time.perf_counter() - t0:.2f} s, {r}"
     )
