@@ -121,9 +121,7 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
         return items
 
     def top() -> list:
-        if len(stack) <= (marks[-1] if marks else 0) - 0 and marks and len(stack) == marks[-1]:
-            raise fail("malformed pickle: stack underflow")
-        if not stack:
+        if not stack or (marks and len(stack) == marks[-1]):
             raise fail("malformed pickle: stack underflow")
         return stack[-1]
 
