@@ -100,20 +100,68 @@ def _hits(result: dict, split: str, action: str = "pick") -> dict[str, bool] | N
     return {u: bool(c) for u, a, c in zip(t["uid"], t["action"], t["correct"]) if a == action}
 
 
+def _hit_sets(result: dict, split: str) -> list[dict[str, bool]] | None:
+    """The per-sample hits of a result, one dict per seed when results were merged."""
+    dirs = result.get("_dirs") or ([result["_dir"]] if "_dir" in result else [])
+    sets = [_hits({"_dir": d}, split) for d in dirs]
+    return None if not sets or any(h is None for h in sets) else sets  # type: ignore[return-value]
+
+
 def significant(a: dict, b: dict, split: str, seed: int = 0) -> bool | None:
-    """Is b's gain over a on `split` significant (paired bootstrap, p < 0.05)? None if unknown."""
+    """Is b's gain over a on `split` significant (paired bootstrap over the same instructions,
+    pooled over seeds when merged, p < 0.05)? None if the samples are not there."""
     import numpy as np
 
     from vgpi.eval.metrics import paired_bootstrap
 
-    ha, hb = _hits(a, split), _hits(b, split)
-    if ha is None or hb is None or set(ha) != set(hb):
+    sa, sb = _hit_sets(a, split), _hit_sets(b, split)
+    if sa is None or sb is None:
         return None
-    uids = sorted(ha)
-    _, _, p = paired_bootstrap(
-        np.array([ha[u] for u in uids]), np.array([hb[u] for u in uids]), seed
-    )
+    if len(sa) == 1 and len(sb) > 1:
+        sa = sa * len(sb)
+    if len(sa) != len(sb) or any(set(x) != set(y) for x, y in zip(sa, sb)):
+        return None
+    xa = np.concatenate([[x[u] for u in sorted(x)] for x in sa])
+    xb = np.concatenate([[y[u] for u in sorted(y)] for y in sb])
+    _, _, p = paired_bootstrap(xa, xb, seed)
     return p < 0.05
+
+
+def merge_seeds(results: list[dict]) -> list[dict]:
+    """One result per (backbone, method, step): results of several seeds become one whose
+    precision is the mean, with `sd` and `seeds` beside it and their folders in `_dirs`."""
+    import numpy as np
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        m = r["model"]
+        key = (m.get("backbone", m["name"]), m.get("method", "zero-shot"), m.get("step"))
+        groups.setdefault(key, []).append(r)
+    out = []
+    for rs in groups.values():
+        if len(rs) == 1:
+            out.append(rs[0])
+            continue
+        splits: dict = {}
+        for split in SPLIT_NAMES:
+            vals = [v for r in rs if (v := _pick_precision(r, split)) is not None]
+            if len(vals) == len(rs):
+                splits[split] = {
+                    "pick": {
+                        "precision@0.5": float(np.mean(vals)),
+                        "sd": float(np.std(vals, ddof=1)),
+                        "seeds": len(vals),
+                    }
+                }
+        out.append(
+            {"model": rs[0]["model"], "splits": splits, "_dirs": [r.get("_dir", "") for r in rs]}
+        )
+    return out
+
+
+def _pick_sd(result: dict, split: str) -> float | None:
+    entry = result.get("splits", {}).get(split, {}).get("pick")
+    return None if entry is None or "sd" not in entry else float(entry["sd"])
 
 
 def _pct(v: float) -> float:
@@ -127,7 +175,9 @@ def _pick_precision(result: dict, split: str) -> float | None:
 
 
 def offline_table(results: list[dict], fmt: str = "markdown") -> str:
-    """Table II from eval result files (their `model` tags: backbone, method, step)."""
+    """Table II from eval result files (their `model` tags: backbone, method, step); results of
+    several seeds for one cell are shown as mean +- sd."""
+    results = merge_seeds(results)
     tagged = [
         (
             r["model"].get("backbone", r["model"]["name"]),
@@ -151,7 +201,7 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
     splits = [s for s in SPLIT_NAMES if any(_pick_precision(r, s) is not None for *_, r in tagged)]
     header = ["Backbone", "Dataset", "Z-S", *[f"{METHOD_NAMES.get(m, m)} {s}" for m, s in columns]]
     rows, bold = [], []
-    dagger = starred = False
+    dagger = starred = seeded = False
     for b in backbones:
         for split in splits:
             zs_own = [
@@ -201,7 +251,10 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
                         )
                         gain = f" ({v - _pct(zs):+.1f}{star})"
                         starred |= bool(star)
-                    row.append(f"{v:.1f}{gain}")
+                    sd = _pick_sd(found[1], split)
+                    spread = "" if sd is None else f" ± {100 * sd:.1f}"
+                    seeded |= sd is not None
+                    row.append(f"{v:.1f}{spread}{gain}")
             if not any(v is not None for v in values) and zs is None:
                 continue
             for m in dict.fromkeys(mm for mm, _ in columns):
@@ -211,6 +264,8 @@ def offline_table(results: list[dict], fmt: str = "markdown") -> str:
                     bold += [(len(rows), 3 + k) for k in idx if values[k] == top]
             rows.append(row)
     caption = "precision@0.5 (%), pick instructions; gains over Z-S in parentheses; best per method in bold (ties: all)."
+    if seeded:
+        caption += " Cells: mean ± sd over seeds."
     if starred:
         caption += (
             " * the gain is significant (paired bootstrap over the same instructions, p < 0.05)."

@@ -414,3 +414,53 @@ def test_model_files_pt2_and_pickled_modules(
     assert _eval(sim_built, tmp_path / "o2", "--model", str(pickled), "--split", "test-r") == 2
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and "torch.save(model)" in err[0] and "weights_only=False" not in err[0]
+
+
+def test_seeds_are_shown_as_mean_and_sd_with_a_pooled_paired_test(tmp_path: Path) -> None:
+    import pandas as pd
+
+    from vgpi.eval.tables import load_results, offline_table
+
+    uids = [f"test-h/{i}" for i in range(100)]
+
+    def write(name: str, hits: int, method: str, step: int | None, seed: int) -> Path:
+        folder = tmp_path / name
+        folder.mkdir()
+        correct = [(i + seed) % 100 < hits for i in range(100)]
+        pd.DataFrame({"uid": uids, "action": ["pick"] * 100, "correct": correct}).to_parquet(
+            folder / "samples_test-h.parquet"
+        )
+        model = {
+            "name": name,
+            "backbone": "GET",
+            "method": method,
+            **({"step": step} if step else {}),
+        }
+        res = {
+            "model": model,
+            "seed": seed,
+            "splits": {"test-h": {"pick": {"precision@0.5": sum(correct) / 100}}},
+        }
+        (folder / "results.json").write_text(json.dumps(res))
+        return folder / "results.json"
+
+    paths = [write("zs", 30, "zero-shot", None, 0)]
+    paths += [write(f"g{s}", h, "gvcci", 8, s) for s, h in ((0, 58), (1, 60), (2, 62))]
+    md = offline_table(load_results(paths))
+    assert "60.0 ± 2.0 (+30.0*)" in md and "mean ± sd over seeds" in md
+
+
+def test_reproduce_takes_a_seed_list(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from vgpi import reproduce as rep
+
+    called: list[int] = []
+
+    def fake(out, quick, seed, data, log=print, text_encoder="minilm"):
+        called.append(seed)
+        Path(out).mkdir(parents=True)
+        return {"table2_results": [], "seed": seed}
+
+    monkeypatch.setattr(rep, "reproduce", fake)
+    summary = rep.reproduce_seeds(tmp_path / "r", [0, 1, 2], quick=True)
+    assert called == [0, 1, 2] and summary["seed"] == "0,1,2"
+    assert (tmp_path / "r" / "tables" / "table2.md").is_file()

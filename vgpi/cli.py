@@ -314,16 +314,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from vgpi.reproduce import reproduce
+    from vgpi.reproduce import reproduce, reproduce_seeds
 
-    summary = reproduce(
-        args.out,
-        args.quick,
-        args.seed,
-        args.data,
-        log=lambda m: print(m, file=sys.stderr),
-        text_encoder=args.text_encoder,
-    )
+    log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+    if args.seeds:
+        try:
+            seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+        except ValueError:
+            raise SystemExit(
+                f"vgpi reproduce: --seeds takes numbers like 0,1,2, got {args.seeds!r}"
+            ) from None
+        summary = reproduce_seeds(args.out, seeds, args.quick, args.data, log, args.text_encoder)
+    else:
+        summary = reproduce(
+            args.out, args.quick, args.seed, args.data, log=log, text_encoder=args.text_encoder
+        )
     table = Path(summary["written"]["table2_md"]).read_text()
     print(table)
     for key, path in summary["written"].items():
@@ -627,6 +632,10 @@ def make_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="fewer instructions per image and epoch (minutes)"
     )
     p.add_argument("--out", type=Path, default=Path("vgpi-reproduce"))
+    p.add_argument(
+        "--seeds",
+        help="comma-separated seeds: one run each, Table II as mean +- sd over them (e.g. 0,1,2)",
+    )
     p.add_argument(
         "--data", type=Path, help="a built VGPI-Sim folder (default: build it if missing)"
     )

@@ -210,6 +210,52 @@ def reproduce(
         "seed": seed,
         "settings": settings.__dict__ | {"steps": list(settings.steps)},
         "written": written,
+        "table2_results": [str(p) for p in result_files],
+    }
+    _write(out / "reproduce.json", json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def reproduce_seeds(
+    out: str | Path,
+    seeds: list[int],
+    quick: bool = False,
+    data: str | Path | None = None,
+    log=print,
+    text_encoder: str = "minilm",
+) -> dict:
+    """`reproduce` once per seed (out/seed{n}), then Table II over all of them: each cell the mean
+    +- sd over the seeds, gains tested with a paired bootstrap pooled over the seeds. The other
+    tables are the first seed's."""
+    import shutil
+
+    from vgpi.eval.tables import load_results, offline_table
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    runs = [
+        reproduce(out / f"seed{s}", quick, s, data, log=log, text_encoder=text_encoder)
+        for s in seeds
+    ]
+    files = [Path(f) for r in runs for f in r["table2_results"]]
+    results = load_results(files)
+    written = {}
+    for fmt, suffix in (("markdown", "md"), ("latex", "tex")):
+        written[f"table2_{suffix}"] = str(
+            _write(out / "tables" / f"table2.{suffix}", offline_table(results, fmt))
+        )
+    for name in ("cross_env.md", "table3.md", "table3.tex", "place_k.md"):
+        src = out / f"seed{seeds[0]}" / "tables" / name
+        if src.is_file():
+            (out / "tables").mkdir(parents=True, exist_ok=True)
+            shutil.copy(src, out / "tables" / name)
+            written[name.replace(".", "_")] = str(out / "tables" / name)
+    summary = {
+        "commit": _git_commit(),
+        "seconds": round(time.perf_counter() - t0, 1),
+        "quick": quick,
+        "seed": ",".join(str(s) for s in seeds),
+        "written": written,
     }
     _write(out / "reproduce.json", json.dumps(summary, indent=2, default=str) + "\n")
     return summary
