@@ -80,3 +80,31 @@ def test_hf_refusals_are_one_line(
     )
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and expected in err[0], err
+
+
+def test_vgpi_eval_runs_a_tiny_owlv2(tiny_owlv2: Path, sim_built: Path, tmp_path: Path) -> None:
+    assert (
+        main(
+            [
+                "eval",
+                "--model",
+                f"hf:{tiny_owlv2}",
+                "--data",
+                str(sim_built),
+                "--split",
+                "test-r",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert (
+        res["model"]["model_type"] == "owlv2"
+        and res["splits"]["test-r"]["pick"]["invalid_boxes"] == 0
+    )
+    import pandas as pd
+
+    boxes = np.stack(pd.read_parquet(tmp_path / "samples_test-r.parquet").pred_box)
+    assert (boxes[:, 0] >= 0).all() and (boxes[:, 2] <= 372).all() and (boxes[:, 3] <= 216).all()

@@ -3,11 +3,12 @@
 `config.model_type`; nothing is downloaded unless the id is not a local folder and the hub is
 reachable (vgpi's tests build tiny random models from configs; no real weights were run here).
 
-Supported now: Grounding DINO and MM-Grounding-DINO (`grounding-dino`,
-`AutoModelForZeroShotObjectDetection`), pre- and post-processed as their model card documents
-(lower-case text ending in ".", `post_process_grounded_object_detection`, the highest-scoring box
-for the phrase). With `snap`, the answer moves to the detector proposal that overlaps it most,
-as GET chooses among proposals.
+Supported now (`AutoModelForZeroShotObjectDetection`), pre- and post-processed as their model
+cards document: Grounding DINO and MM-Grounding-DINO (lower-case text ending in ".",
+`post_process_grounded_object_detection`, the highest-scoring box for the phrase); OWLv2 and
+OWL-ViT (the instruction as the one text query; OWLv2 pads images to a square, so its boxes are
+scaled to the padded size, then clipped). With `snap`, the answer moves to the detector proposal
+that overlaps it most, as GET chooses among proposals.
 """
 
 from __future__ import annotations
@@ -21,8 +22,13 @@ from vgpi.boxes import box_iou
 from vgpi.errors import VgpiError
 from vgpi.model import Scene
 
-ADAPTERS = {"grounding-dino": "grounding-dino", "mm-grounding-dino": "grounding-dino"}
-KNOWN_ELSEWHERE = ("owlv2", "owlvit", "kosmos-2", "florence2")  # the next adapters to write
+ADAPTERS = {
+    "grounding-dino": "grounding-dino",
+    "mm-grounding-dino": "grounding-dino",
+    "owlv2": "owl",
+    "owlvit": "owl",
+}
+KNOWN_ELSEWHERE = ("kosmos-2", "florence2")  # the next adapters to write
 
 
 def grounding_dino_text(text: str) -> str:
@@ -131,6 +137,23 @@ class HFGrounder:
             "snap_to_proposal": snap,
         }
 
+    def _owl(self, image, text: str, scene: Scene) -> dict:
+        """OWLv2 / OWL-ViT with the instruction as the one text query."""
+        import torch
+
+        inputs = self.processor(
+            text=[[" ".join(text.split())]], images=image, return_tensors="pt", truncation=True
+        )
+        inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+        with torch.no_grad():
+            raw = self.model(**inputs)
+        side = max(scene.width, scene.height)  # OWLv2 pads to a square before resizing
+        size = (side, side) if self.model_type == "owlv2" else (scene.height, scene.width)
+        post = getattr(self.processor, "post_process_grounded_object_detection", None) or (
+            self.processor.post_process_object_detection
+        )
+        return post(raw, threshold=0.0, target_sizes=[size])[0]
+
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         import torch
         from PIL import Image
@@ -139,19 +162,24 @@ class HFGrounder:
             image = im.convert("RGB")
         out = np.zeros((len(texts), 4), np.float64)
         for k, text in enumerate(texts):
-            inputs = self.processor(
-                images=image, text=grounding_dino_text(text), return_tensors="pt"
-            )
-            inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
-            with torch.no_grad():
-                raw = self.model(**inputs)
-            res = self.processor.post_process_grounded_object_detection(
-                raw,
-                inputs["input_ids"],
-                threshold=0.0,
-                text_threshold=0.0,
-                target_sizes=[(scene.height, scene.width)],
-            )[0]
+            if self.kind == "owl":
+                res = self._owl(image, text, scene)
+            else:
+                inputs = self.processor(
+                    images=image, text=grounding_dino_text(text), return_tensors="pt"
+                )
+                inputs = {
+                    n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()
+                }
+                with torch.no_grad():
+                    raw = self.model(**inputs)
+                res = self.processor.post_process_grounded_object_detection(
+                    raw,
+                    inputs["input_ids"],
+                    threshold=0.0,
+                    text_threshold=0.0,
+                    target_sizes=[(scene.height, scene.width)],
+                )[0]
             box = best_box(
                 res["boxes"].cpu().numpy(), res["scores"].cpu().numpy(), scene.width, scene.height
             )
