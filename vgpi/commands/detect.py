@@ -49,26 +49,13 @@ class GroundingDinoDetector:
     def __init__(self, spec: str, classes: list[str], device: str = "cpu") -> None:
         from vgpi.models.hf import HFGrounder
 
-        grounder = HFGrounder(spec, device)
-        self.model, self.processor, self.device = grounder.model, grounder.processor, device
+        self.grounder = HFGrounder(spec, device)
         self.classes = classes
         self.prompt = ". ".join(classes) + "."
-        self.identity = grounder.identity
+        self.identity = self.grounder.identity
 
     def __call__(self, image) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        import torch
-
-        inputs = self.processor(images=image, text=self.prompt, return_tensors="pt")
-        inputs = {k: v.to(self.device) if hasattr(v, "to") else v for k, v in inputs.items()}
-        with torch.no_grad():
-            raw = self.model(**inputs)
-        res = self.processor.post_process_grounded_object_detection(
-            raw,
-            inputs["input_ids"],
-            threshold=0.0,
-            text_threshold=0.0,
-            target_sizes=[(image.height, image.width)],
-        )[0]
+        res = self.grounder.grounding_dino(image, self.prompt)
         labels = res["text_labels"] if "text_labels" in res else res["labels"]
         names = [self._class_of(str(lab)) for lab in labels]
         return res["boxes"].cpu().numpy().astype(np.float64), res["scores"].cpu().numpy(), names

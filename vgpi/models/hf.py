@@ -137,6 +137,22 @@ class HFGrounder:
             "snap_to_proposal": snap,
         }
 
+    def grounding_dino(self, image, prompt: str) -> dict:
+        """Grounding DINO's post-processed output for one image and prompt (boxes in pixels)."""
+        import torch
+
+        inputs = self.processor(images=image, text=prompt, return_tensors="pt")
+        inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+        with torch.no_grad():
+            raw = self.model(**inputs)
+        return self.processor.post_process_grounded_object_detection(
+            raw,
+            inputs["input_ids"],
+            threshold=0.0,
+            text_threshold=0.0,
+            target_sizes=[(image.height, image.width)],
+        )[0]
+
     def _owl(self, image, text: str, scene: Scene) -> dict:
         """OWLv2 / OWL-ViT with the instruction as the one text query."""
         import torch
@@ -155,7 +171,6 @@ class HFGrounder:
         return post(raw, threshold=0.0, target_sizes=[size])[0]
 
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
-        import torch
         from PIL import Image
 
         with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
@@ -165,21 +180,7 @@ class HFGrounder:
             if self.kind == "owl":
                 res = self._owl(image, text, scene)
             else:
-                inputs = self.processor(
-                    images=image, text=grounding_dino_text(text), return_tensors="pt"
-                )
-                inputs = {
-                    n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()
-                }
-                with torch.no_grad():
-                    raw = self.model(**inputs)
-                res = self.processor.post_process_grounded_object_detection(
-                    raw,
-                    inputs["input_ids"],
-                    threshold=0.0,
-                    text_threshold=0.0,
-                    target_sizes=[(scene.height, scene.width)],
-                )[0]
+                res = self.grounding_dino(image, grounding_dino_text(text))
             box = best_box(
                 res["boxes"].cpu().numpy(), res["scores"].cpu().numpy(), scene.width, scene.height
             )
