@@ -58,17 +58,12 @@ from vgpi.generators.preprocess import (
     preprocess,
 )
 from vgpi.model import InstructionTable
-from vgpi.place import official_shift, shift_box_by_size
+from vgpi.place import PAPER_TERMS, official_shift, shift_box_by_size
 
 VERSION = "1.0.0"
 
 # the paper's relation terms and the side each names (vgpi.place holds the geometry)
-PLACE_PREPOSITIONS: dict[str, str] = {
-    "on the left side of": "left",
-    "on the right side of": "right",
-    "in front of": "front",
-    "in behind": "behind",
-}
+PLACE_PREPOSITIONS: dict[str, str] = {term: side for side, term in PAPER_TERMS.items()}
 
 
 @dataclass(frozen=True)

@@ -141,10 +141,6 @@ def _scale_box(box: np.ndarray, s: float) -> np.ndarray:
     return np.array([c[0] - half[0], c[1] - half[1], c[0] + half[0], c[1] + half[1]], np.float32)
 
 
-def _to_world(p_cam: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    return pose[:3, :3] @ p_cam + pose[:3, 3]
-
-
 def footprint(
     box: np.ndarray, K: np.ndarray, plane: np.ndarray, pose: np.ndarray
 ) -> tuple[np.ndarray, float] | None:
@@ -157,7 +153,7 @@ def footprint(
     hits = [ray_plane((u - 0.5, v), K, plane) for u in (x1, (x1 + x2) / 2, x2)]
     if any(h is None for h in hits):
         return None
-    left, mid, right = (_to_world(h, pose) for h in hits)  # type: ignore[arg-type]
+    left, mid, right = (_world(h, pose) for h in hits)  # type: ignore[arg-type]
     width = float(np.linalg.norm(right[:2] - left[:2]))
     away = mid[:2] - pose[:2, 3]
     away /= max(np.linalg.norm(away), 1e-9)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vgpi.place import PAPER_TERMS
+
 NOUNS: dict[str, tuple[str, ...]] = {
     "cup": ("cup", "mug", "coffee cup"),
     "can": ("can", "soda can", "tin can"),
@@ -65,13 +67,8 @@ RELATION_WORDS = {
 }
 # the paper's protocol: annotators used the relation terms {in front of, in behind, on the
 # left/right side of} so that the rule-based parser works (vgpi.place.PAPER_TERMS)
-PLACE_RELATIONS = {
-    "left_of": "on the left side of",
-    "right_of": "on the right side of",
-    "behind": "in behind",
-    "front_of": "in front of",
-}
 PLACE_SIDES = {"left_of": "left", "right_of": "right", "behind": "behind", "front_of": "front"}
+PLACE_RELATIONS = {relation: PAPER_TERMS[side] for relation, side in PLACE_SIDES.items()}
 ORDINALS = ("first", "second", "third", "fourth")
 MARGIN = 0.035  # metres: a relation holds only with this much to spare
 
