@@ -144,11 +144,14 @@ def _np_array(values: np.ndarray, kind: pa.DataType) -> pa.Array:
     return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(values)])
 
 
-def _str_array(values) -> pa.Array:
+def str_array(values) -> pa.Array:
     """A null-free string array from Python strings, without `pa.array`: one join and one
     encode for the whole column when it is ASCII (byte lengths = string lengths)."""
-    values = [v if isinstance(v, str) else str(v) for v in values]
-    joined = "".join(values)
+    try:
+        joined = "".join(values)  # raises on a non-string: then convert (rare: numbers as ids)
+    except TypeError:
+        values = [v if isinstance(v, str) else str(v) for v in values]
+        joined = "".join(values)
     if joined.isascii():
         data = joined.encode("ascii")
         lengths = np.fromiter(map(len, values), np.int64, len(values))
@@ -170,8 +173,14 @@ def _box_array(boxes: np.ndarray) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(_np_array(boxes.reshape(-1), pa.float32()), 4)
 
 
-def _uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
-    return _str_array([prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist())
+def uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
+    """`prefix + uid` as strings; integer uids (straight from a generator) are formatted by Arrow."""
+    if uid.dtype.kind in "iu":
+        import pyarrow.compute as pc
+
+        text = pc.cast(_np_array(uid.astype(np.int64), pa.int64()), pa.string())
+        return pc.binary_join_element_wise(prefix, text, "") if prefix else text
+    return str_array([prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist())
 
 
 def instruction_arrow(
@@ -186,8 +195,8 @@ def instruction_arrow(
     imported): `vgpi generate` stays fast, and `datasets` infers the same features anyway.
     """
     cols: dict[str, pa.Array] = {
-        "uid": _uid_array(table.uid, uid_prefix),
-        "image_id": _str_array(table.image_id.tolist()),
+        "uid": uid_array(table.uid, uid_prefix),
+        "image_id": str_array(table.image_id.tolist()),
     }
     if scenes is not None:
         rows = [scenes[i] for i in table.image_id]
@@ -199,14 +208,14 @@ def instruction_arrow(
         cols["height"] = pa.array([s.height for s in rows], pa.int32())
     cols.update(
         {
-            "action": _str_array(table.action.tolist()),
-            "instruction": _str_array(table.text.tolist()),
+            "action": str_array(table.action.tolist()),
+            "instruction": str_array(table.text.tolist()),
             "box": _box_array(table.box),
             "reference_box": _box_array(table.reference_box),
-            "preposition": _str_array(table.preposition.tolist()),
-            "generator": _str_array(table.generator.tolist()),
-            "generator_version": _str_array(table.generator_version.tolist()),
-            "template": _str_array(table.template.tolist()),
+            "preposition": str_array(table.preposition.tolist()),
+            "generator": str_array(table.generator.tolist()),
+            "generator_version": str_array(table.generator_version.tolist()),
+            "template": str_array(table.template.tolist()),
             "target_instance": _np_array(table.target_instance, pa.int32()),
             "place_region": _box_array(table.place_region),
         }

@@ -72,26 +72,31 @@ def write_instructions(
 
 
 def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
-    """One JSON object a line, assembled column-wise with Arrow's string kernels (each distinct
-    string is JSON-quoted once by the standard library's C encoder)."""
+    """One JSON object a line, assembled column-wise with Arrow's string kernels: each distinct
+    string is JSON-quoted once (the standard library's C encoder), each distinct box formatted once,
+    and the lines' bytes go to the file straight from Arrow's buffer."""
     from json.encoder import encode_basestring
 
     import pyarrow as pa
     import pyarrow.compute as pc
 
+    from vgpi.formats.hf import str_array, uid_array
+
     def quoted(values) -> pa.Array:
-        encoded = pa.array(values, pa.string()).dictionary_encode()
-        words = pa.array(
-            [encode_basestring(v) for v in encoded.dictionary.to_pylist()], pa.string()
-        )
+        encoded = str_array(values).dictionary_encode()
+        words = str_array([encode_basestring(v) for v in encoded.dictionary.to_pylist()])
         return pc.take(words, encoded.indices)
 
     def numbers(boxes: np.ndarray) -> pa.Array:
-        flat = pc.cast(pa.array(np.round(boxes.astype(np.float64), 3).reshape(-1)), pa.string())
+        rows = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
+        distinct, inverse = np.unique(rows.view(np.complex128).ravel(), return_inverse=True)
+        values = np.round(distinct.view(np.float32).reshape(-1).astype(np.float64), 3)
+        flat = pc.cast(pa.array(values), pa.string())
         parts = [pc.list_element(pa.FixedSizeListArray.from_arrays(flat, 4), k) for k in range(4)]
-        return pc.binary_join_element_wise(
+        text = pc.binary_join_element_wise(
             "[", parts[0], ", ", parts[1], ", ", parts[2], ", ", parts[3], "]", ""
         )
+        return pc.take(text, pa.array(inverse.reshape(-1)))
 
     n = len(table)
     ref = table.reference_box
@@ -100,8 +105,13 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
         pa.array(["null"] * n, pa.string()),
         numbers(np.nan_to_num(ref)),
     )
+    if table.uid.dtype.kind in "iu":  # digits after a prefix: quote the prefix once
+        digits = uid_array(table.uid, "")
+        uid_text = pc.binary_join_element_wise(encode_basestring(uid_prefix)[:-1], digits, '"', "")
+    else:
+        uid_text = quoted([f"{uid_prefix}{u}" for u in table.uid.tolist()])
     pieces = [
-        '{"uid": ', quoted([f"{uid_prefix}{u}" for u in table.uid.tolist()]),
+        '{"uid": ', uid_text,
         ', "image_id": ', quoted(table.image_id.tolist()),
         ', "action": ', quoted(table.action.tolist()),
         ', "instruction": ', quoted(table.text.tolist()),
@@ -115,5 +125,9 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
     ]  # fmt: skip
     lines = pc.binary_join_element_wise(*pieces, "") if n else pa.array([], pa.string())
     with open(path, "wb") as f:
-        for chunk in (lines[k : k + 100_000] for k in range(0, n, 100_000)):
-            f.write("".join(chunk.to_pylist()).encode("utf-8"))
+        for k in range(0, n, 100_000):
+            chunk = lines[k : k + 100_000]
+            _, offsets, data = chunk.buffers()
+            width = np.int64 if pa.types.is_large_string(chunk.type) else np.int32
+            ends = np.frombuffer(offsets, width)[[chunk.offset, chunk.offset + len(chunk)]]
+            f.write(memoryview(data)[int(ends[0]) : int(ends[1])])
