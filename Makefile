@@ -15,7 +15,7 @@ run: setup
 	$(BIN)/vgpi reproduce --quick --data $(DATA)/vgpi-sim --out vgpi-reproduce-quick
 
 reproduce: setup
-	$(BIN)/vgpi reproduce --data $(DATA)/vgpi-sim --out vgpi-reproduce
+	$(BIN)/vgpi reproduce --seeds 0,1,2 --data $(DATA)/vgpi-sim --out vgpi-reproduce
 
 tables: reproduce
 	$(BIN)/python scripts/readme_tables.py vgpi-reproduce README.md

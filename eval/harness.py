@@ -154,6 +154,37 @@ def _deadline(seconds: float | None, where: str):
         signal.signal(signal.SIGALRM, previous)
 
 
+_WORKER_MODELS: dict = {}
+
+
+def predict_image_job(job: tuple) -> np.ndarray:
+    """One image's answers on an engine worker: the model is loaded once per worker process from
+    its spec (what `vgpi eval --model` takes), then reused."""
+    (spec, seed, device, snap, trust), threads, split_texts, scene, texts, where = job
+    key = (spec, seed, device, snap, trust)
+    import torch
+
+    torch.set_num_threads(threads)  # the driver's: the same sums, the same answers
+    if key not in _WORKER_MODELS:
+        from vgpi.model_loading import load_model
+
+        _WORKER_MODELS[key] = [load_model(spec, seed, device, snap, trust)[0], None]
+    model, prepared = _WORKER_MODELS[key]
+    prepare = getattr(model, "prepare", None)
+    if (
+        callable(prepare) and prepared != split_texts[0]
+    ):  # as the local run: the whole split at once
+        prepare(split_texts[1])
+        _WORKER_MODELS[key][1] = split_texts[0]
+    try:
+        return np.asarray(model.predict(scene, texts), np.float64)
+    except VgpiError:
+        raise
+    except Exception as exc:
+        msg = str(exc).strip().splitlines()
+        raise ModelError(f"{where}: {type(exc).__name__}: {msg[-1] if msg else ''}") from exc
+
+
 def predict_split(
     model: GroundingModel,
     table: InstructionTable,
@@ -161,18 +192,50 @@ def predict_split(
     progress: str | None = None,
     split: str = "",
     timeout: float | None = None,
+    engine=None,
+    model_spec: tuple | None = None,
 ) -> np.ndarray:
     """The model's box for every row, one `predict` call per image (float64, NaN where none);
-    with `timeout`, an image whose answer takes longer is one clear error."""
+    with `timeout`, an image whose answer takes longer is one clear error. With a Ray `engine`
+    and the model's `model_spec` (spec, seed, device, snap, trust_remote_code), images are
+    answered on the engine's workers and scored here."""
     from tqdm.auto import tqdm
 
     pred = np.full((len(table), 4), np.nan, np.float64)
-    prepare = getattr(model, "prepare", None)
-    if callable(prepare):  # e.g. encode every distinct instruction in large batches
-        prepare([str(t) for t in table.text])
     order = np.argsort(table.image_id.astype(str), kind="stable")
     ids = table.image_id[order].astype(str)
     bounds = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1], True])
+    if engine is not None and engine.name == "ray" and model_spec is not None:
+        import hashlib
+
+        import torch
+
+        from vgpi.engine import map_ordered
+
+        groups = list(itertools.pairwise(bounds))
+        texts = [str(t) for t in table.text]
+        split_texts = (hashlib.sha256("\n".join(texts).encode()).hexdigest(), texts)
+        jobs = [
+            (
+                model_spec,
+                torch.get_num_threads(),
+                split_texts,
+                scenes[ids[a]],
+                [str(t) for t in table.text[order[a:b]]],
+                f"model {model.name}, split {split or '?'}, image {ids[a]} (uid {table.uid[order[a]]})",
+            )
+            for a, b in groups
+        ]
+        answers = map_ordered(
+            predict_image_job, jobs, engine, desc=progress or model.name, unit="image",
+            progress=progress is not None,
+        )  # fmt: skip
+        for (a, b), out, job in zip(groups, answers, jobs):
+            pred[order[a:b]] = check_answer(out, b - a, job[-1])
+        return pred
+    prepare = getattr(model, "prepare", None)
+    if callable(prepare):  # e.g. encode every distinct instruction in large batches
+        prepare([str(t) for t in table.text])
     for a, b in tqdm(
         list(itertools.pairwise(bounds)),
         desc=progress or model.name,

@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 SPLIT_NAMES = {"test-h": "Test-H", "test-r": "Test-R", "test-e": "Test-E"}
-METHOD_NAMES = {"pseudoq": "PseudoQ", "gvcci": "GVCCI"}
+METHOD_NAMES = {"pseudoq": "PseudoQ", "gvcci": "GVCCI", "gvcci+": "GVCCI+"}
 
 
 def make_table(

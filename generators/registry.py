@@ -67,6 +67,17 @@ def _pseudoq(
     return pseudoq.generate(scenes, replace(pseudoq.PseudoqConfig(), drop_ambiguous=drop_ambiguous))
 
 
+def _gvcci_plus(
+    scenes: Sequence[SceneInput], drop_ambiguous: bool = False, **_: object
+) -> InstructionTable:
+    from dataclasses import replace
+
+    from vgpi.generators import gvcci, gvcci_plus
+
+    base = replace(gvcci.GvcciConfig(), drop_ambiguous=drop_ambiguous)
+    return gvcci_plus.generate(scenes, gvcci_plus.GvcciPlusConfig(base=base))
+
+
 def _gvcci_official(
     scenes: Sequence[SceneInput],
     class_list: str | None = None,
@@ -107,10 +118,12 @@ def _pseudoq_official(
 
 
 def _builtins() -> None:
-    from vgpi.generators import gvcci, official, pseudoq, pseudoq_official
+    from vgpi.generators import gvcci, gvcci_plus, official, pseudoq, pseudoq_official
 
     register(Generator("gvcci", gvcci.VERSION, _gvcci))
     register(Generator("pseudoq", pseudoq.VERSION, _pseudoq))
+    # beyond the paper, opt-in: not in `vgpi build`; the lifelong loop generates it at arrival
+    register(Generator("gvcci+", gvcci_plus.VERSION, _gvcci_plus, in_build=False))
     register(Generator("gvcci-official", official.VERSION, _gvcci_official, in_build=False))
     register(
         Generator("pseudoq-official", pseudoq_official.VERSION, _pseudoq_official, in_build=False)

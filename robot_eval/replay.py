@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vgpi.boxes import box_centers, paired_iou, shift_boxes
+from vgpi.errors import VgpiError
 from vgpi.model import InstructionTable, Scene
 from vgpi.place import (
     DISTANCE_K,
@@ -54,6 +55,9 @@ class ReplayConfig:
     box_scale: float = 1.0  # scale predicted pick boxes about their centre (study of tight boxes)
     depth: str = "ideal"  # "noisy": the RGB-D camera's errors (robot_eval/sensor.py)
     seed: int = 0
+    engine: str = (
+        "geometric"  # "mujoco": grasp, carry and release in physics (robot_eval/physics.py)
+    )
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,7 @@ class EpisodeResult:
     reason: str
     place_iou: bool = False
     place_at_k: dict | None = None  # k -> judged ok, the sensitivity study
+    physics: dict | None = None  # the MuJoCo outcome: lifted objects, start / final centres
 
 
 def episodes(table: InstructionTable) -> list[tuple[int, int]]:
@@ -254,6 +259,11 @@ def replay(
                 )
             )
             continue
+        if scene.objects is None:
+            raise VgpiError(
+                f"scene {scene.image_id}: no 3D ground truth (objects) to judge the episode: "
+                "the replay needs simulated scenes"
+            )
         if scene.image_id not in clouds:
             depth = scene.depth
             if config.depth == "noisy":
@@ -339,6 +349,21 @@ def replay(
         reason = picked.reason or ("" if p_ok else "pick point not on the target")
         if not pl_ok:
             reason = "; ".join(r for r in (reason, place_reason) if r)
+        physics = None
+        placed = pl_ok
+        if config.engine == "mujoco":
+            outcome = physics_episode(scene, target, pick_world, place_world, goal, side, config)
+            p_ok, placed = outcome.picked, outcome.placed
+            reason = outcome.reason
+            physics = {
+                "target": target,
+                "lifted": outcome.lifted_ids,
+                "start_centres": outcome.start_centres,
+                "final_centres": outcome.final_centres,
+                "placed_in_physics": outcome.placed,
+                "trace": outcome.trace,
+                "bodies": outcome.bodies,
+            }
         out.append(
             EpisodeResult(
                 str(table.uid[i]),
@@ -350,13 +375,80 @@ def replay(
                 p_inf,
                 p_ok,
                 pl_ok,
-                pl_ok,
+                placed,
                 reason,
                 pl_iou,
                 {str(kk): v.ok for kk, v in verdicts.items()},
+                physics,
             )
         )
     return out
+
+
+def table_bounds(scene: Scene) -> tuple[float, float, float, float]:
+    """x0, x1, y0, y1 of the scene's table (VGPI-Sim's environments)."""
+    from vgpi.sim.world import ENVS
+
+    env = ENVS.get(scene.environment)
+    if env is None:
+        raise VgpiError(
+            f"scene {scene.image_id}: environment {scene.environment!r} has no table model "
+            "for the mujoco replay (use --engine geometric)"
+        )
+    tx, ty = env.table_size
+    return (-tx / 2, tx / 2, -0.15, -0.15 + ty)
+
+
+def physics_episode(
+    scene: Scene,
+    target: int,
+    pick_world: np.ndarray | None,
+    place_world: np.ndarray | None,
+    goal: PlaceTarget | None,
+    side: str | None,
+    config: ReplayConfig,
+):
+    """The episode in MuJoCo; the place rule judges where the target came to rest."""
+    from vgpi.robot_eval.physics import simulate_episode
+    from vgpi.sim.catalog import CATEGORIES
+
+    objects = scene.objects
+    if objects is None or not np.isfinite(objects.centers).all():
+        raise VgpiError(
+            f"scene {scene.image_id}: no 3D ground truth for the mujoco replay (use --engine geometric)"
+        )
+    ids = [int(k) for k in objects.instance_ids]
+    shapes = [CATEGORIES[c].shape if c in CATEGORIES else "box" for c in objects.categories]
+
+    def judge(point: np.ndarray) -> tuple[bool, str]:
+        if goal is None or side is None:
+            return False, "the place row names no reference object"
+        v = judge_place(
+            np.array([point[0], point[1], 0.0]),
+            side,
+            goal.reference,
+            target,
+            objects.instance_ids,
+            objects.centers,
+            objects.extents,
+            scene.camera_pose,
+            on_table=True,
+            k=config.k,
+            strict=config.strict,
+        )
+        return v.ok, v.reason
+
+    return simulate_episode(
+        ids,
+        shapes,
+        np.asarray(objects.centers, np.float64),
+        np.asarray(objects.extents, np.float64),
+        table_bounds(scene),
+        target,
+        pick_world,
+        place_world,
+        judge,
+    )
 
 
 def _rgb(scene: Scene) -> np.ndarray:

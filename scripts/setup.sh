@@ -24,6 +24,6 @@ stamp="$VENV/.vgpi-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ scripts/setup.sh -nt "$stamp" ]; then
   # pip warns about every absent local index folder on these machines: keep only real messages
   "$VENV/bin/python" -m pip install -q "$TORCH_SPEC" 2> >(grep -v 'is ignored' >&2)
-  "$VENV/bin/python" -m pip install -q -e '.[dev,text]' 2> >(grep -v 'is ignored' >&2)
+  "$VENV/bin/python" -m pip install -q -e '.[dev,text,physics,ray]' 2> >(grep -v 'is ignored' >&2)
   touch "$stamp"
 fi

@@ -225,3 +225,31 @@ def test_generate_cli_writes_every_format(tmp_path: Path, real_dir: Path) -> Non
     assert not (tmp_path / "g.pth").exists()
     first = json.loads((tmp_path / "g.jsonl").read_text().splitlines()[0])
     assert first["generator"] == "pseudoq" and first["uid"].startswith("pseudoq/")
+
+
+def test_gvcci_plus_ordinals_and_the_robots_view() -> None:
+    from dataclasses import replace
+
+    from vgpi.generators import gvcci_plus
+
+    # three cups in a row, the middle one nearest the camera (largest y), and a red ball
+    s = scene(
+        [("cup", "", 50, 80), ("cup", "", 150, 150), ("cup", "", 250, 80), ("ball", "red", 320, 60)]
+    )
+    base = gvcci.GvcciConfig(pick_commands=("",), place=None)
+    plain = gvcci.generate([s], base)
+    plus = gvcci_plus.generate([s], gvcci_plus.GvcciPlusConfig(base=base, frames=()))
+    left, middle, right = (texts_of(plus, s.detections.boxes[k]) for k in range(3))
+    assert {"first cup from the left", "third cup from the right"} <= left
+    assert {"second cup from the left", "second cup from the right"} <= middle
+    assert {"cup closest to the robot", "cup at the front"} <= middle
+    assert "cup farthest from the robot" in left | right and "cup at the front" not in left
+    assert not any("from the left" in t for t in texts_of(plus, s.detections.boxes[3]))  # alone
+    assert set(plain.text) <= set(plus.text)  # GVCCI's rows stay
+    framed = gvcci_plus.generate([s], gvcci_plus.GvcciPlusConfig(base=base))
+    extra = set(framed.text) - set(plus.text)
+    assert len(framed) == 2 * len(plus) and extra
+    assert all(any(t.startswith(f.split("{}")[0]) for f in gvcci_plus.FRAMES) for t in extra)
+    assert (framed.generator == "gvcci+").all() and len(set(framed.uid.tolist())) == len(framed)
+    again = gvcci_plus.generate([s], replace(gvcci_plus.GvcciPlusConfig(base=base)))
+    assert list(again.text) == list(framed.text)  # seeded

@@ -75,3 +75,21 @@ def test_attribute_detections_reach_the_detections() -> None:
     # the cup takes "red" (the same class, score over 0.4; "white" scores too low); the ball
     # gets nothing from a bowl
     assert merged.attributes == ("red", "") and merged.attribute_scores[0] == np.float32(0.9)
+
+
+def test_group_features_rank_proposals_within_their_category_and_colour() -> None:
+    from vgpi.models.get import group_features, pair_features
+
+    boxes = np.array(
+        [[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10], [5, 20, 15, 30]], np.float32
+    )
+    labels, colours = ["cup", "cup", "cup", "bowl"], ["red", "blue", "red", ""]
+    g = group_features(boxes, labels, colours)
+    # category group: ranks from the left 0, 1, 2 (/4), from the right 2, 1, 0; the bowl alone
+    assert np.allclose(g[:3, 0], [0, 0.25, 0.5]) and np.allclose(g[:3, 1], [0.5, 0.25, 0])
+    assert np.allclose(g[3, :4], 0) and g[3, 4] == 0
+    # colour + category group: the two red cups are first and second from the left
+    assert np.allclose(g[[0, 2], 6], [0, 0.25]) and g[1, 10] == 0
+    p = pair_features(boxes, labels, colours, 100, 100)
+    assert p.shape == (4, 4, 9) and p[0, 2, 6] == 1 and p[0, 3, 6] == 0 and p[0, 2, 7] == 1
+    assert np.isclose(p[0, 1, 0], 0.8)  # 20 px to the right of a 100 px image, x4

@@ -374,6 +374,8 @@ class InstructionTable:
 
     def rows_by_image(self) -> dict[str, np.ndarray]:
         """Row indices of each image id."""
+        if len(self) == 0:
+            return {}
         ids = self.image_id.astype(str)
         order = np.argsort(ids, kind="stable")
         s = ids[order]

@@ -17,7 +17,7 @@ from pathlib import Path
 from vgpi.lifelong.loop import DEFAULT_STEPS, LoopConfig, run_loop
 
 BASELINES = ("random-proposal", "largest-box", "lexical")
-METHODS = ("pseudoq", "gvcci")
+METHODS = ("pseudoq", "gvcci", "gvcci+")  # gvcci+: beyond the paper, made at arrival
 ENVS = ("env1", "env2")
 
 
@@ -29,6 +29,20 @@ def loop_settings(quick: bool, seed: int, text_encoder: str = "minilm") -> LoopC
     if quick:
         return replace(base, per_image=24, place_per_image=8)
     return replace(base, per_image=96, place_per_image=48)
+
+
+def table3_config(seed: int, log=print):
+    """Table III's replay: noisy depth, and the grasp in MuJoCo when it is installed (`vgpi[physics]`,
+    part of `make setup`), otherwise the geometric check with a one-line notice."""
+    from vgpi.robot_eval.physics import mujoco_available
+    from vgpi.robot_eval.replay import ReplayConfig
+
+    engine = "mujoco" if mujoco_available() else "geometric"
+    if engine == "geometric":
+        log(
+            "mujoco is not installed (pip install 'vgpi[physics]'): Table III uses the geometric check"
+        )
+    return ReplayConfig(depth="noisy", engine=engine, seed=seed)
 
 
 def _write(path: Path, text: str) -> Path:
@@ -185,7 +199,7 @@ def reproduce(
         last = max(r.step for r in finals[(method, "env2")][2])
         get_pt, set_pt = str(run / f"get_step{last}.pt"), str(run / f"set_step{last}.pt")
         pairs += [(get_pt, "rule"), (get_pt, set_pt)]
-    replayed = run_replay(pairs, data, "test-e", out / "replay")
+    replayed = run_replay(pairs, data, "test-e", out / "replay", table3_config(seed, log))
     written["table3_md"] = str(
         _write(out / "tables" / "table3.md", online_table(replayed["rows"], "markdown"))
     )

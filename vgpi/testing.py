@@ -110,3 +110,20 @@ if __name__ == "__main__":
     import sys
 
     print(write_release(sys.argv[1] if len(sys.argv) > 1 else "vgpi-data/demo-release"))
+
+
+def engine_square(x: int) -> int:
+    """A job for the engine tests (functions sent to Ray workers must be importable there)."""
+    return x * x
+
+
+def engine_die_once(args: tuple[str, int]) -> int:
+    """Kill this worker's process the first time job 3 runs (a lost machine), then succeed."""
+    import os
+    from pathlib import Path
+
+    marker, x = args
+    if x == 3 and not os.path.exists(marker):
+        Path(marker).write_text("killed once")
+        os._exit(1)
+    return x + 100

@@ -69,39 +69,113 @@ class GroundingDinoDetector:
         return hit or (self.classes[0] if self.classes else "object")
 
 
+def detect_one(
+    name: str,
+    data: bytes,
+    detector: GroundingDinoDetector,
+    vocabulary: list[str] | None = None,
+) -> tuple[list, list | None]:
+    """One image's detection rows (and attribute rows with `vocabulary`), the official formats."""
+    from PIL import Image
+
+    from vgpi.colour import attribute_scores, classify_colours
+
+    try:
+        with Image.open(io.BytesIO(data), formats=("PNG", "JPEG")) as im:
+            image = im.convert("RGB")
+    except Exception:
+        raise VgpiError(f"{name}: not a decodable PNG or JPEG") from None
+    boxes, scores, labels = detector(image)
+    keep = class_agnostic_nms(boxes, scores)
+    keep = keep[official_selection(scores[keep])]
+    rows = [[labels[k], [*(float(v) for v in boxes[k]), float(scores[k])]] for k in keep.tolist()]
+    if vocabulary is None:
+        return rows, None
+    colours, conf = classify_colours(np.asarray(image), boxes[keep])
+    table = attribute_scores(colours, conf, vocabulary)
+    return rows, [[r[0], list(r[1]), table[j]] for j, r in enumerate(rows)]
+
+
+class _DetectActor:
+    """A Ray Data actor: the detector is built once per actor (per GPU when there are GPUs)."""
+
+    def __init__(self, spec: str, classes: list[str], device: str, vocabulary) -> None:
+        self.detector = GroundingDinoDetector(spec, classes, device)
+        self.vocabulary = vocabulary
+
+    def __call__(self, batch: dict) -> dict:
+        import pickle
+
+        out = [
+            pickle.dumps(detect_one(str(n), bytes(d), self.detector, self.vocabulary))
+            for n, d in zip(batch["name"], batch["data"])
+        ]
+        return {"index": batch["index"], "result": out}
+
+
 def detect_images(
     images: Iterable[tuple[str, bytes]],
     detector: GroundingDinoDetector,
     vocabulary: list[str] | None = None,
     progress: bool = True,
     total: int | None = None,
+    engine=None,
+    detector_args: tuple[str, list[str], str] | None = None,
 ) -> tuple[dict[str, list], dict[str, list] | None]:
-    """(detections, attribute detections) in the official formats, keyed by file name."""
-    from PIL import Image
-    from tqdm.auto import tqdm
+    """(detections, attribute detections) in the official formats, keyed by file name.
 
-    from vgpi.colour import attribute_scores, classify_colours
+    With a Ray `engine` and `detector_args` (spec, classes, device), images go through a Ray Data
+    `map_batches` over detector actors (one GPU each when the cluster has GPUs); the results
+    are put back in the images' order, so the files are the same as a local run's."""
+    from tqdm.auto import tqdm
 
     dets: dict[str, list] = {}
     attrs: dict[str, list] | None = {} if vocabulary is not None else None
-    for name, data in tqdm(images, total=total, desc="detect", unit="image", disable=not progress):
-        try:
-            with Image.open(io.BytesIO(data), formats=("PNG", "JPEG")) as im:
-                image = im.convert("RGB")
-        except Exception:
-            raise VgpiError(f"{name}: not a decodable PNG or JPEG") from None
-        boxes, scores, labels = detector(image)
-        keep = class_agnostic_nms(boxes, scores)
-        keep = keep[official_selection(scores[keep])]
-        rows = [
-            [labels[k], [*(float(v) for v in boxes[k]), float(scores[k])]] for k in keep.tolist()
-        ]
+    if engine is not None and engine.name == "ray" and detector_args is not None:
+        results = _detect_on_ray(list(images), vocabulary, engine, detector_args)
+    else:
+        results = (
+            (name, detect_one(name, data, detector, vocabulary))
+            for name, data in tqdm(
+                images, total=total, desc="detect", unit="image", disable=not progress
+            )
+        )
+    for name, (rows, attr_rows) in results:
         dets[name] = rows
-        if attrs is not None and vocabulary is not None:
-            colours, conf = classify_colours(np.asarray(image), boxes[keep])
-            table = attribute_scores(colours, conf, vocabulary)
-            attrs[name] = [[r[0], list(r[1]), table[j]] for j, r in enumerate(rows)]
+        if attrs is not None:
+            attrs[name] = attr_rows
     return dets, attrs
+
+
+def _detect_on_ray(images: list[tuple[str, bytes]], vocabulary, engine, detector_args):
+    import pickle
+
+    from vgpi.engine import ray_session
+
+    ray = ray_session(engine)
+    spec, classes, device = detector_args
+    gpus = int(ray.cluster_resources().get("GPU", 0))
+    actors = engine.workers or max(gpus, 1)
+    ds = ray.data.from_items(
+        [{"index": k, "name": n, "data": d} for k, (n, d) in enumerate(images)]
+    )
+    out = ds.map_batches(
+        _DetectActor,
+        fn_constructor_args=(spec, classes, "cuda" if gpus else device, vocabulary),
+        batch_size=8,
+        concurrency=actors,
+        num_gpus=1 if gpus else 0,
+    )
+    results: list = [None] * len(images)
+    canon = {c: c for c in classes}  # one string object per class, as a local run shares them
+    for row in out.iter_rows():
+        rows, attr_rows = pickle.loads(row["result"])
+        for r in rows + (attr_rows or []):
+            r[0] = canon.get(r[0], r[0])
+        for r in attr_rows or []:  # numpy's own dtype object (unpickled arrays carry copies)
+            r[2] = r[2].astype(r[2].dtype.type) if isinstance(r[2], np.ndarray) else r[2]
+        results[int(row["index"])] = (rows, attr_rows)
+    return [(name, r) for (name, _), r in zip(images, results)]
 
 
 def image_inputs(

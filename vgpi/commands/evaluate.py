@@ -97,8 +97,12 @@ def run_eval(
     normalized: bool = False,
     warn: Callable[[str], None] | None = None,
     timeout: float | None = None,
+    engine=None,
+    model_spec: tuple | None = None,
 ) -> tuple[Results, list[SplitScores]]:
-    """Predict (or read predictions), score each split, and write results.json + samples parquet."""
+    """Predict (or read predictions), score each split, and write results.json + samples parquet.
+
+    `engine` / `model_spec`: answer the images on Ray workers (see `predict_split`)."""
     tables, scenes, dataset = load_splits(data, splits)
     given = None
     if predictions is not None:
@@ -128,6 +132,8 @@ def run_eval(
                 progress=f"{model.name} on {split}" if progress else None,
                 split=split,
                 timeout=timeout,
+                engine=engine,
+                model_spec=model_spec,
             )
         for line in prediction_warnings(pred, split):
             results.warnings.append(line)

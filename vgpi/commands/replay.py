@@ -68,6 +68,10 @@ def run_replay(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         summary["failure_figures"] = [str(p) for p in failure_figures(last, scenes, out)]
+        if config.engine == "mujoco":
+            from vgpi.robot_eval.physics_view import physics_figures
+
+            summary["physics_figures"] = [str(p) for p in physics_figures(last, scenes, out)]
         summary["episodes"] = [_episode_dict(r) for r in last]
         from vgpi.atomic import write_text
 
@@ -91,6 +95,7 @@ def _episode_dict(r: EpisodeResult) -> dict:
         "place_inference": r.place_inference,
         "place": r.place,
         "reason": r.reason,
+        "physics": r.physics,
     }
 
 

@@ -37,6 +37,9 @@ class LoopConfig:
     eval_splits: tuple[str, ...] = ()
     threads: int = 2
     drop_ambiguous: bool = False  # leave out instructions whose text names two boxes of an image
+    group_ranks: bool = False  # GET / SET see each proposal's ranks in its category and colour
+    pair_bias: bool = False  # GET / SET attend among proposals with a pairwise-geometry bias
+    at_arrival: bool = False  # make each scene's instructions when it arrives (any generator)
 
 
 def ambiguous_rows(table) -> np.ndarray:
@@ -51,6 +54,54 @@ def ambiguous_rows(table) -> np.ndarray:
         }
     )
     return (frame.groupby(["i", "t"], sort=False)["b"].transform("nunique") > 1).to_numpy()
+
+
+def _arrival_generator(config: LoopConfig, data, config_name: str):
+    from vgpi.generators.registry import generator_names, get_generator
+
+    if config.method not in generator_names():
+        raise VgpiError(
+            f"{data}: {config_name} has no rows from generator {config.method!r}, and no "
+            f"generator of that name can make them at arrival ({', '.join(generator_names())})"
+        )
+    if config.text_encoder != "minilm":
+        raise VgpiError(
+            f"generator {config.method!r} runs at arrival: its words are not known in advance, "
+            "so it needs --text-encoder minilm"
+        )
+    return get_generator(config.method)
+
+
+def arrival_vocabulary() -> list[str]:
+    """The label words GET embeds when instructions are made at arrival: the generator's class
+    list and the colour names (instructions themselves go through MiniLM)."""
+    from vgpi.generators.preprocess import load_class_list
+    from vgpi.models.get import build_vocabulary
+    from vgpi.sim.catalog import COLOURS
+
+    return build_vocabulary([*sorted(load_class_list()), *sorted(COLOURS)])
+
+
+def generate_at_arrival(generator, scene, drop_ambiguous: bool = False):
+    """The generator's instructions for one arriving scene (uids made unique by the image id)."""
+    from dataclasses import replace
+
+    from vgpi.generators.preprocess import SceneInput
+
+    rows = generator.generate(
+        [
+            SceneInput(
+                scene.image_id,
+                scene.width,
+                scene.height,
+                scene.detections,
+                scene.attribute_detections,
+            )
+        ],
+        drop_ambiguous=drop_ambiguous,
+    )
+    uid = np.asarray([f"{generator.name}/{scene.image_id}/{u}" for u in rows.uid], dtype=object)
+    return replace(rows, uid=uid)
 
 
 @dataclass
@@ -102,25 +153,40 @@ def run_loop(
         raise VgpiError(f"{data}: no {config_name} config (build the dataset with generators)")
     table = hf.read_instructions(data, config_name)
     table = table.select(table.generator == config.method)
-    if len(table) == 0:
-        raise VgpiError(f"{data}: {config_name} has no rows from generator {config.method!r}")
-    if config.drop_ambiguous:
-        table = table.select(~ambiguous_rows(table))
     # every train image arrives, also one for which the generator made no instruction
     arriving = hf.scene_ids(data, f"{config.env}-train")
     scenes = hf.read_scenes(data, with_depth=False, image_ids=set(arriving))
+    generator = None
+    if len(table) == 0 or config.at_arrival:
+        generator = _arrival_generator(config, data, config_name)
+        table = table.select(np.zeros(len(table), bool))
+        vocabulary = arrival_vocabulary()
+    else:
+        if config.drop_ambiguous:
+            table = table.select(~ambiguous_rows(table))
+        vocabulary = build_vocabulary(table.text.tolist())
     order = sorted(arriving)  # arrival order
     steps = sorted({min(s, len(order)) for s in config.steps})
     rows_of = table.rows_by_image()
     get = init_get or Grounder(
-        build_vocabulary(table.text.tolist()),
-        ModelConfig(role="pick", text_encoder=config.text_encoder),
+        vocabulary,
+        ModelConfig(
+            role="pick",
+            text_encoder=config.text_encoder,
+            group_ranks=config.group_ranks,
+            pair_bias=config.pair_bias,
+        ),
         config.seed,
     )
     set_ = init_set or (
         Grounder(
             get.vocabulary,
-            ModelConfig(role="place", text_encoder=config.text_encoder),
+            ModelConfig(
+                role="place",
+                text_encoder=config.text_encoder,
+                group_ranks=config.group_ranks,
+                pair_bias=config.pair_bias,
+            ),
             config.seed + 1,
         )
         if config.train_set
@@ -134,7 +200,11 @@ def run_loop(
         total=len(order), desc=f"{config.method} {config.env}", unit="image", disable=not progress
     )
     for t, image_id in enumerate(order, start=1):
-        buffer.step(image_id, table.select(rows_of.get(image_id, np.zeros(0, np.int64))))
+        if generator is not None:  # the scene's instructions are made as it arrives
+            arrived = generate_at_arrival(generator, scenes[image_id], config.drop_ambiguous)
+        else:
+            arrived = table.select(rows_of.get(image_id, np.zeros(0, np.int64)))
+        buffer.step(image_id, arrived)
         bar.update(1)
         if t not in steps:
             continue

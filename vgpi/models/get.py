@@ -83,9 +83,13 @@ class ModelConfig:
     min_target_iou: float = 0.5
     use_labels: bool = True  # add the detector's label and attribute words to each proposal token
     text_encoder: str = "words"  # "words": own vocabulary; "minilm": frozen all-MiniLM-L6-v2 tokens
+    group_ranks: bool = False  # each proposal's ranks among its category / colour group
+    pair_bias: bool = False  # an attention bias among proposals from their pairwise geometry
 
 
 GEOMETRY = 10
+GROUP_FEATURES = 12
+PAIR_FEATURES = 9
 
 
 def decode_rgb(data: bytes) -> np.ndarray:
@@ -121,6 +125,58 @@ def proposal_geometry(boxes: np.ndarray, scores: np.ndarray, width: int, height:
     )
 
 
+def _ranks(values: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each item's 0-based rank by `values` among the items of its group, and the group's size."""
+    order = np.lexsort((np.arange(len(values)), values, groups))
+    rank = np.empty(len(values), np.int64)
+    size = np.empty(len(values), np.int64)
+    g = groups[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    lengths = np.diff(np.r_[starts, len(g)])
+    rank[order] = np.arange(len(g)) - np.repeat(starts, lengths)
+    size[order] = np.repeat(lengths, lengths)
+    return rank, size
+
+
+def group_features(boxes: np.ndarray, labels: list[str], attributes: list[str]) -> np.ndarray:
+    """(P, GROUP_FEATURES): where each proposal stands among the proposals of its own category and
+    of its own colour + category (what "the leftmost cup", "the second red ball from the right",
+    "the middle box" need): ranks from the left, right, top and bottom, and the group's size."""
+    if len(boxes) == 0:
+        return np.zeros((0, GROUP_FEATURES), np.float32)
+    cx, cy = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
+    out = []
+    for keys in (labels, [f"{a} {c}" for a, c in zip(attributes, labels)]):
+        _, groups = np.unique(np.asarray(keys, dtype=object).astype(str), return_inverse=True)
+        left, n = _ranks(cx, groups)
+        top, _ = _ranks(cy, groups)
+        right, bottom = n - 1 - left, n - 1 - top
+        out += [np.minimum(r, 4) / 4 for r in (left, right, top, bottom)]
+        out += [np.minimum(n - 1, 4) / 4, (left + 0.5) / n]
+    return np.stack(out, 1).astype(np.float32)
+
+
+def pair_features(
+    boxes: np.ndarray, labels: list[str], attributes: list[str], width: int, height: int
+) -> np.ndarray:
+    """(P, P, PAIR_FEATURES): the geometry of proposal j seen from proposal i (centre offsets,
+    size ratios, distance, overlap) and whether the two share a category or a colour."""
+    b = boxes.astype(np.float64) / np.array([width, height, width, height])
+    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+    w, h = np.maximum(b[:, 2] - b[:, 0], 1e-3), np.maximum(b[:, 3] - b[:, 1], 1e-3)
+    dx, dy = cx[None] - cx[:, None], cy[None] - cy[:, None]
+    lab = np.asarray(labels, dtype=object).astype(str)
+    att = np.asarray(attributes, dtype=object).astype(str)
+    same_label = lab[None] == lab[:, None]
+    same_colour = (att[None] == att[:, None]) & (att[None] != "")
+    feats = [
+        dx * 4, dy * 4, np.log(w[None] / w[:, None]), np.log(h[None] / h[:, None]),
+        np.hypot(dx, dy) * 4, box_iou(boxes, boxes), same_label, same_colour,
+        same_label & same_colour,
+    ]  # fmt: skip
+    return np.stack(feats, -1).astype(np.float32)
+
+
 def crops(image: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Tensor:
     """(P, 3, size, size) crops of a (3, H, W) float image, one `grid_sample` for all boxes."""
     _, h, w = image.shape
@@ -146,7 +202,13 @@ class ProposalTransformer(nn.Module):
             nn.Conv2d(64, 96, 3, 2, 1), nn.GELU(), nn.AdaptiveAvgPool2d(1), nn.Flatten(),
         )  # fmt: skip
         self.visual = nn.Linear(96, d)
-        self.geometry = nn.Sequential(nn.Linear(GEOMETRY, d), nn.GELU(), nn.Linear(d, d))
+        geometry = GEOMETRY + (GROUP_FEATURES if config.group_ranks else 0)
+        self.geometry = nn.Sequential(nn.Linear(geometry, d), nn.GELU(), nn.Linear(d, d))
+        self.pairs = (
+            nn.Sequential(nn.Linear(PAIR_FEATURES, 32), nn.GELU(), nn.Linear(32, config.heads))
+            if config.pair_bias
+            else None
+        )
         self.words = nn.Embedding(vocab_size, d, padding_idx=0)
         self.position = nn.Embedding(MAX_TOKENS, d)
         self.kind = nn.Embedding(2, d)
@@ -173,6 +235,11 @@ class ProposalTransformer(nn.Module):
             x = x + self.label(emb.sum(1) / n)
         return x
 
+    def pair_bias(self, pairs: torch.Tensor) -> torch.Tensor:
+        """(heads, P, P) attention bias among one image's proposals from their pair features."""
+        assert self.pairs is not None
+        return self.pairs(pairs).permute(2, 0, 1)
+
     def embed_text(
         self,
         tokens: torch.Tensor | None = None,
@@ -195,12 +262,20 @@ class ProposalTransformer(nn.Module):
         prop_pad: torch.Tensor,
         text: torch.Tensor,
         text_pad: torch.Tensor,
+        bias: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """props (B, P, d), prop_pad (B, P) True where padding, text (B, L, d) from `embed_text`
-        -> logits (B, P), refine (B, P, 4)."""
+        """props (B, P, d), prop_pad (B, P) True where padding, text (B, L, d) from `embed_text`,
+        bias (B, heads, P, P) among proposals or None -> logits (B, P), refine (B, P, 4)."""
         x = torch.cat([props, text], 1)
         pad = torch.cat([prop_pad, text_pad], 1)
-        h = self.norm(self.encoder(x, src_key_padding_mask=pad))[:, : props.shape[1]]
+        length, p = x.shape[1], props.shape[1]
+        mask = None
+        if bias is not None:
+            mask = x.new_zeros((x.shape[0], bias.shape[1], length, length))
+            mask[:, :, :p, :p] = bias
+            mask = mask.flatten(0, 1)
+        pad = x.new_zeros(pad.shape).masked_fill(pad, float("-inf"))
+        h = self.norm(self.encoder(x, mask=mask, src_key_padding_mask=pad))[:, :p]
         logits = self.score(h).squeeze(-1).masked_fill(prop_pad, -1e4)
         return logits, self.refine(h)
 
@@ -329,29 +404,39 @@ class Grounder:
                 self._image_cache[scene.image_id] = t
         return t.float() / 255.0
 
-    def proposal_tokens(self, scene: Scene) -> tuple[np.ndarray, torch.Tensor]:
+    def proposal_tokens(self, scene: Scene) -> tuple[np.ndarray, torch.Tensor, torch.Tensor | None]:
+        """The proposals' boxes, their tokens (P, d) and the attention bias among them (or None)."""
         boxes = scene_proposals(scene)
         det = scene.detections
         order = proposal_order(scene) if len(det) else np.zeros(0, int)
         scores = det.scores[order] if len(det) else np.ones(1, np.float32)
         geo = proposal_geometry(boxes, scores.astype(np.float32), scene.width, scene.height)
         c = crops(self.image_tensor(scene), torch.from_numpy(boxes.copy()), self.config.crop)
+        names = [str(det.labels[i]) for i in order] if len(det) else [""]
+        colours = [str(det.attributes[i]) for i in order] if len(det) else [""]
         labels = None
         if self.config.use_labels:
-            words = [f"{det.attributes[i]} {det.labels[i]}" for i in order] if len(det) else [""]
+            words = [f"{a} {n}" for a, n in zip(colours, names)]
             labels = _encode_tokens(words, self.index, unknown_if_empty=False)
-        return boxes, self.net.encode_proposals(c, torch.from_numpy(geo), labels)
+        bias = None
+        if self.config.group_ranks:
+            geo = np.concatenate([geo, group_features(boxes, names, colours)], 1)
+        if self.config.pair_bias:
+            pairs = pair_features(boxes, names, colours, scene.width, scene.height)
+            bias = self.net.pair_bias(torch.from_numpy(pairs))
+        return boxes, self.net.encode_proposals(c, torch.from_numpy(geo), labels), bias
 
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         self.net.eval()
         with torch.no_grad():
-            boxes, props = self.proposal_tokens(scene)
+            boxes, props, bias = self.proposal_tokens(scene)
             text, text_pad = self.text_inputs(texts)
             logits, refine = self.net(
                 props[None].expand(len(texts), -1, -1),
                 torch.zeros((len(texts), len(boxes)), dtype=torch.bool),
                 text,
                 text_pad,
+                None if bias is None else bias[None].expand(len(texts), -1, -1, -1),
             )
             best = logits.argmax(1).numpy()
             deltas = refine[torch.arange(len(texts)), torch.from_numpy(best)].numpy()

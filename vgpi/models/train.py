@@ -96,25 +96,35 @@ def train_epoch(
             skipped += len(rows) - len(keep)
             if not keep:
                 continue
-            _, p = model.proposal_tokens(scene)
+            _, p, bias = model.proposal_tokens(scene)
             n = len(keep)
-            props.append((p, n))
+            props.append((p, n, bias))
             tokens += [str(table.text[rows[k]]) for k in keep]
             targets.append(torch.tensor([tgt[k][0] for k in keep]))
             deltas.append(torch.from_numpy(np.stack([tgt[k][1] for k in keep])))
         if not props:
             continue
-        pmax = max(p.shape[0] for p, _ in props)
+        pmax = max(p.shape[0] for p, _, _ in props)
         prop_batch = torch.cat(
-            [F.pad(p, (0, 0, 0, pmax - p.shape[0]))[None].expand(n, -1, -1) for p, n in props]
+            [F.pad(p, (0, 0, 0, pmax - p.shape[0]))[None].expand(n, -1, -1) for p, n, _ in props]
         )
         pad_batch = torch.cat(
-            [(torch.arange(pmax) >= p.shape[0])[None].expand(n, -1) for p, n in props]
+            [(torch.arange(pmax) >= p.shape[0])[None].expand(n, -1) for p, n, _ in props]
         )
+        bias_batch = None
+        if props[0][2] is not None:
+            bias_batch = torch.cat(
+                [
+                    F.pad(b, (0, pmax - b.shape[1], 0, pmax - b.shape[1]))[None].expand(
+                        n, -1, -1, -1
+                    )
+                    for _, n, b in props
+                ]
+            )
         text, text_pad = model.text_inputs(tokens, config.word_dropout, rng)
         target = torch.cat(targets)
         delta = torch.cat(deltas)
-        logits, refine = model.net(prop_batch, pad_batch, text, text_pad)
+        logits, refine = model.net(prop_batch, pad_batch, text, text_pad, bias_batch)
         loss = F.cross_entropy(logits, target)
         chosen = refine[torch.arange(len(target)), target]
         loss = loss + config.refine_weight * F.smooth_l1_loss(chosen, delta)

@@ -11,7 +11,9 @@ from vgpi.model import InstructionTable
 SIM_VERSION = "1.1.0"  # 1.1: place destinations by the judges' rule, the paper's relation terms
 
 
-def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) -> BuildInputs:
+def sim_inputs(
+    seed: int = 0, scale: float = 1.0, workers: int | None = None, engine=None
+) -> BuildInputs:
     """Every VGPI-Sim scene and annotator instruction, ready for the shared writer."""
     from vgpi.sim.dataset import ANNOTATOR_VERSION, SPLITS, build_split_scenes, scaled
 
@@ -20,7 +22,7 @@ def sim_inputs(seed: int = 0, scale: float = 1.0, workers: int | None = None) ->
     configs: dict[str, InstructionTable] = {}
     val: list[InstructionTable] = []
     for spec in SPLITS:
-        split_scenes, table = build_split_scenes(scaled(spec, scale), seed, workers)
+        split_scenes, table = build_split_scenes(scaled(spec, scale), seed, workers, engine)
         scenes += split_scenes
         if spec.name.startswith("val"):
             val.append(table)
@@ -48,7 +50,9 @@ def build_sim(
     scale: float = 1.0,
     version: str = SIM_VERSION,
     overwrite: bool = False,
+    engine=None,
 ) -> Path:
-    """`vgpi build` with no source: render, detect, annotate, write and validate VGPI-Sim."""
+    """`vgpi build` with no source: render, detect, annotate, write and validate VGPI-Sim
+    (`engine`: where the scenes are rendered, `vgpi.engine.Engine`; local processes by default)."""
     target = Path(out) if out is not None else default_home() / f"vgpi-sim-{version}"
-    return write_dataset(sim_inputs(seed, scale), target, version, overwrite)
+    return write_dataset(sim_inputs(seed, scale, engine=engine), target, version, overwrite)

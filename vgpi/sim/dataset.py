@@ -301,30 +301,22 @@ def _allocate(results: list[SimScene], quota: list[int], unit: int) -> list[SimS
 
 
 def build_split_scenes(
-    spec: SplitSpec, seed: int, workers: int = 2
+    spec: SplitSpec, seed: int, workers: int = 2, engine=None
 ) -> tuple[list[Scene], InstructionTable]:
-    """All scenes of one split and their annotator instructions (none for train splits)."""
-    from tqdm.auto import tqdm
+    """All scenes of one split and their annotator instructions (none for train splits).
+
+    Each scene is seeded by (seed, split, index): the same bytes on any engine and worker count."""
+    from vgpi.engine import Engine, map_ordered
 
     per_image = _spread(spec.instructions, spec.images) if spec.instructions else [0] * spec.images
     # ask each scene for two spare instructions, so a scene that cannot fill its quota is made up for
     jobs = [
         (spec, i, seed, per_image[i] + 2 if spec.instructions else 0) for i in range(spec.images)
     ]
-    if workers > 1 and len(jobs) > 4:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(workers, initializer=_quiet_worker) as pool:
-            results = list(
-                tqdm(
-                    pool.imap(_job, jobs, chunksize=4),
-                    total=len(jobs),
-                    desc=spec.name,
-                    unit="scene",
-                )
-            )
-    else:
-        results = [_job(j) for j in tqdm(jobs, desc=spec.name, unit="scene")]
+    engine = engine or Engine("local", workers)
+    results = map_ordered(
+        _job, jobs, engine, desc=spec.name, unit="scene", initializer=_quiet_worker
+    )
     scenes = [r.scene for r in results]
     results = _allocate(results, per_image, 2 if spec.place else 1)
     cols: dict[str, list] = {
