@@ -108,3 +108,34 @@ def test_vgpi_eval_runs_a_tiny_owlv2(tiny_owlv2: Path, sim_built: Path, tmp_path
 
     boxes = np.stack(pd.read_parquet(tmp_path / "samples_test-r.parquet").pred_box)
     assert (boxes[:, 0] >= 0).all() and (boxes[:, 2] <= 372).all() and (boxes[:, 3] <= 216).all()
+
+
+def test_the_loop_fine_tunes_grounding_dino(
+    tiny_gdino: Path, sim_built: Path, tmp_path: Path
+) -> None:
+    """`vgpi train --model hf:FOLDER`: Grounding DINO trained with its own detection loss on the
+    generated instructions at a step, saved as a save_pretrained folder that `vgpi eval` reads."""
+    import torch
+
+    from vgpi.cli import main
+    from vgpi.lifelong.loop import LoopConfig, run_loop
+    from vgpi.models.hf import HFGrounder
+
+    before = HFGrounder(str(tiny_gdino))
+    w0 = {k: v.clone() for k, v in before.model.state_dict().items()}
+    cfg = LoopConfig(
+        env="env1",
+        method="gvcci",
+        steps=(2,),
+        per_image=2,
+        model=f"hf:{tiny_gdino}",
+        eval_splits=("test-e",),
+    )
+    records, get, set_ = run_loop(sim_built, tmp_path, cfg, progress=False)
+    assert set_ is None and records[-1].get["samples"] == 4 and np.isfinite(records[-1].get["loss"])
+    changed = [k for k, v in get.model.state_dict().items() if not torch.equal(v, w0[k])]
+    assert changed  # the weights moved
+    folder = tmp_path / "get_step2"
+    assert (folder / "config.json").is_file() and (folder / "vgpi.json").is_file()
+    assert main(["eval", "--model", f"hf:{folder}", "--data", str(sim_built), "--split", "test-e",
+                 "--out", str(tmp_path / "ev")]) == 0  # fmt: skip

@@ -333,6 +333,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 ("at_arrival", args.at_arrival or None),
                 ("group_ranks", args.group_ranks or None),
                 ("pair_bias", args.pair_bias or None),
+                ("model", args.model),
                 ("eval_splits", tuple(args.eval_splits.split(",")) if args.eval_splits else None),
             )
             if v is not None
@@ -666,6 +667,11 @@ def make_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="make each scene's instructions from its detections when it arrives (automatic for "
         "a generator the dataset was not built with, e.g. gvcci+); needs --text-encoder minilm",
+    )
+    p.add_argument(
+        "--model",
+        help="fine-tune this model in the loop instead of a new GET (hf:FOLDER: Grounding DINO "
+        "with its own detection loss; place by the rule, no SET)",
     )
     p.add_argument(
         "--group-ranks",

@@ -40,6 +40,7 @@ class LoopConfig:
     group_ranks: bool = False  # GET / SET see each proposal's ranks in its category and colour
     pair_bias: bool = False  # GET / SET attend among proposals with a pairwise-geometry bias
     at_arrival: bool = False  # make each scene's instructions when it arrives (any generator)
+    model: str | None = None  # fine-tune this model (e.g. hf:FOLDER) instead of a new GET; no SET
 
 
 def ambiguous_rows(table) -> np.ndarray:
@@ -114,15 +115,6 @@ class StepRecord:
     seconds: float
 
 
-def _save(obj: dict, path: Path) -> None:
-    import torch
-
-    from vgpi.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
 def run_loop(
     data: str | Path,
     out: str | Path,
@@ -141,7 +133,7 @@ def run_loop(
 
     from vgpi.commands.evaluate import run_eval
     from vgpi.models.get import Grounder, ModelConfig, build_vocabulary
-    from vgpi.models.train import TrainConfig, train_epoch
+    from vgpi.models.train import TrainConfig
 
     torch.set_num_threads(config.threads)
     torch.use_deterministic_algorithms(True)  # the same seed gives the same checkpoints
@@ -168,6 +160,15 @@ def run_loop(
     order = sorted(arriving)  # arrival order
     steps = sorted({min(s, len(order)) for s in config.steps})
     rows_of = table.rows_by_image()
+    if config.model is not None and init_get is None:
+        from vgpi.model_loading import load_model
+
+        init_get = load_model(config.model, config.seed)[0]
+        if not callable(getattr(init_get, "train_epoch", None)):
+            raise VgpiError(
+                f"--model {config.model}: the model cannot be trained (no train_epoch: see "
+                "vgpi.models.TRAINABLE_PROTOCOL)"
+            )
     get = init_get or Grounder(
         vocabulary,
         ModelConfig(
@@ -189,11 +190,12 @@ def run_loop(
             ),
             config.seed + 1,
         )
-        if config.train_set
+        if config.train_set and config.model is None
         else None
     )
     buffer = VolatileBuffer(config.buffer_images, config.gamma, config.seed)
-    tags = {"backbone": "GET (vgpi)", "method": config.method, "env": config.env}
+    backbone = get.name if config.model is not None else "GET (vgpi)"
+    tags = {"backbone": backbone, "method": config.method, "env": config.env}
     records: list[StepRecord] = []
     eval_splits = list(config.eval_splits or TEST_SPLITS[config.env])
     bar = tqdm(
@@ -210,13 +212,12 @@ def run_loop(
             continue
         t0 = time.perf_counter()
         held = buffer.training_set()
-        get_stats = train_epoch(
-            get, held, scenes, TrainConfig(per_image=config.per_image, seed=config.seed), step=t
+        get_stats = get.train_epoch(
+            held, scenes, TrainConfig(per_image=config.per_image, seed=config.seed), step=t
         )
         set_stats = None
         if set_ is not None:
-            set_stats = train_epoch(
-                set_,
+            set_stats = set_.train_epoch(
                 held,
                 scenes,
                 TrainConfig(per_image=config.place_per_image, seed=config.seed + 1),
@@ -228,16 +229,15 @@ def run_loop(
             "tags": {**tags, "step": t},
             "loop": asdict(config),
         }
-        _save(get.checkpoint(**meta), out / f"get_step{t}.pt")
+        saved = get.save_checkpoint(out / f"get_step{t}.pt", **meta)
         if set_ is not None:
-            _save(
-                set_.checkpoint(**{**meta, "tags": {**tags, "step": t, "role": "place"}}),
-                out / f"set_step{t}.pt",
+            set_.save_checkpoint(
+                out / f"set_step{t}.pt", **{**meta, "tags": {**tags, "step": t, "role": "place"}}
             )
         res_dir = out / f"eval_step{t}"
         results, _ = run_eval(
             get,
-            {"name": f"get_step{t}.pt", "kind": "checkpoint", **tags, "step": t},
+            {"name": saved.name, "kind": "checkpoint", **tags, "step": t},
             data,
             eval_splits,
             progress=False,

@@ -13,6 +13,16 @@ from pathlib import Path
 
 from vgpi.errors import UnknownNameError, VgpiError
 
+TRAINABLE_PROTOCOL = """What the lifelong loop needs of a model it fine-tunes (`vgpi train`):
+
+- `name: str`, `needs_proposals: bool`, `predict(scene, texts) -> (len(texts), 4) boxes`;
+- `train_epoch(table, scenes, config, step) -> dict`: one pass over the buffer's instructions
+  (`config` a `vgpi.models.train.TrainConfig`; stats: loss, samples, images, seconds);
+- `save_checkpoint(path, **meta) -> Path`: what `vgpi eval --model` reads back.
+
+The reference GET / SET (`vgpi.models.get.Grounder`) and the Hugging Face Grounding DINO adapter
+(`vgpi.models.hf.HFGrounder`, `vgpi train --model hf:...`) implement it."""
+
 ARCHITECTURES: dict[str, Callable[[dict], object]] = {}
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import re
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -450,6 +451,23 @@ class Grounder:
             if len(texts)
             else np.zeros((0, 4), np.float32)
         )
+
+    def train_epoch(self, table, scenes: dict, config, step: int = 0) -> dict:
+        """One epoch over `table` (the trainable-model protocol, `vgpi.models`)."""
+        from vgpi.models.train import train_epoch
+
+        return train_epoch(self, table, scenes, config, step)
+
+    def save_checkpoint(self, path, **meta) -> Path:
+        """`path` (.pt): the checkpoint `torch.load(weights_only=True)` reads; atomic."""
+        import torch
+
+        from vgpi.atomic import atomic_path
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            torch.save(self.checkpoint(**meta), tmp)
+        return path
 
     def checkpoint(self, **extra) -> dict:
         """A dict `torch.load(weights_only=True)` reads back: architecture, config, vocabulary, weights."""

@@ -14,6 +14,8 @@ that overlaps it most, as GET chooses among proposals.
 from __future__ import annotations
 
 import io
+import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -186,3 +188,78 @@ class HFGrounder:
             )
             out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
         return out
+
+    # --- the trainable-model protocol (`vgpi.models`): Grounding DINO fine-tuned in the loop ---
+    lr: float = 1e-5  # AdamW on every weight: a pretrained model's fine-tuning rate
+    batch_pairs: int = 4  # (image, instruction) pairs an optimiser step
+
+    def train_epoch(self, table, scenes: dict, config, step: int = 0) -> dict:
+        """One pass over the pick instructions of `table`: Grounding DINO's own detection loss
+        (Hungarian-matched classification, L1 and GIoU) with the instruction as the text and its
+        box as the one target."""
+        import torch
+        from PIL import Image
+
+        if self.kind != "grounding-dino":
+            raise VgpiError(f"{self.name}: fine-tuning is implemented for Grounding DINO only")
+        t0 = time.perf_counter()
+        table = table.select(table.action == "pick")
+        rng = np.random.default_rng([config.seed, step])
+        if not hasattr(self, "optimizer"):
+            self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=self.lr)
+        pairs = []
+        for image_id, rows in sorted(table.rows_by_image().items()):
+            if len(rows) > config.per_image:
+                rows = rng.choice(rows, config.per_image, replace=False)
+            pairs += [(image_id, int(r)) for r in rows]
+        order = rng.permutation(len(pairs))
+        self.model.train()
+        losses = []
+        for start in range(0, len(order), self.batch_pairs):
+            batch = [pairs[k] for k in order[start : start + self.batch_pairs]]
+            images, texts, labels = [], [], []
+            for image_id, r in batch:
+                scene = scenes[image_id]
+                with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
+                    images.append(im.convert("RGB"))
+                texts.append(grounding_dino_text(str(table.text[r])))
+                x1, y1, x2, y2 = (float(v) for v in table.box[r])
+                w, h = scene.width, scene.height
+                box = [(x1 + x2) / 2 / w, (y1 + y2) / 2 / h, (x2 - x1) / w, (y2 - y1) / h]
+                labels.append(
+                    {
+                        "class_labels": torch.tensor([0], device=self.device),
+                        "boxes": torch.tensor([box], dtype=torch.float32, device=self.device),
+                    }
+                )
+            inputs = self.processor(images=images, text=texts, return_tensors="pt", padding=True)
+            inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+            loss = self.model(**inputs, labels=labels).loss
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), 0.1)
+            self.optimizer.step()
+            losses.append(float(loss.detach()))
+        self.model.eval()
+        return {
+            "loss": float(np.mean(losses)) if losses else float("nan"),
+            "samples": len(pairs),
+            "skipped": 0,
+            "images": len({i for i, _ in pairs}),
+            "seconds": time.perf_counter() - t0,
+        }
+
+    def save_checkpoint(self, path, **meta) -> Path:
+        """A `save_pretrained` folder (model and processor, `vgpi.json` with the loop's record)
+        at `path` without its suffix: `vgpi eval --model hf:FOLDER` reads it back."""
+        import shutil
+
+        folder = Path(path).with_suffix("")
+        tmp = folder.with_name(folder.name + ".partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        self.model.save_pretrained(tmp)
+        self.processor.save_pretrained(tmp)
+        (tmp / "vgpi.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+        shutil.rmtree(folder, ignore_errors=True)
+        tmp.rename(folder)
+        return folder
