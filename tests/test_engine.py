@@ -104,3 +104,30 @@ def test_vgpi_eval_on_ray_gives_the_same_predictions(
         a = pd.read_parquet(tmp_path / "local" / f"samples_{split}.parquet")
         b = pd.read_parquet(tmp_path / "ray" / f"samples_{split}.parquet")
         pd.testing.assert_frame_equal(a, b)
+
+
+def test_generate_over_a_folder_of_detection_files_on_ray(
+    local_ray, real_dir: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from vgpi.cli import main
+
+    src = real_dir / "env1" / "ENV1_train_train_pseudo_split0_detection_results.pth"
+    folder = tmp_path / "days"
+    folder.mkdir()
+    for day in ("day1", "day2"):
+        shutil.copy(src, folder / f"{day}_detection_results.pth")
+    base = ["generate", "--detections", str(folder), "--image-size", "372x216"]
+    assert main([*base, "--out", str(tmp_path / "one.parquet"), "--workers", "1"]) == 0
+    assert main([*base, "--out", str(tmp_path / "ray.parquet"), "--engine", "ray"]) == 0
+    assert (tmp_path / "one.parquet").read_bytes() == (tmp_path / "ray.parquet").read_bytes()
+    assert main(["generate", "--detections", str(src), "--image-size", "372x216",
+                 "--out", str(tmp_path / "single.parquet")]) == 0  # fmt: skip
+    both = pq.read_table(tmp_path / "ray.parquet")
+    single = pq.read_table(tmp_path / "single.parquet")
+    assert both.num_rows == 2 * single.num_rows
+    ids = both.column("image_id").to_pylist()
+    assert ids[0].startswith("day1_detection_results/") and ids[-1].startswith("day2_")

@@ -144,6 +144,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         from vgpi.formats.official import read_attribute_vocab, read_detections
 
         w, h = _parse_size(args.image_size)
+        if args.detections.is_dir():
+            return _generate_folder(args, gen, (w, h))
         dets = read_detections(args.detections)
         _check_boxes_fit(dets, w, h, args.detections)
         attrs = {}
@@ -166,6 +168,38 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         f"{len(table)} instructions ({int((table.action == 'pick').sum())} pick) from {len(inputs)} images",
         file=sys.stderr,
     )
+    for out in outs:
+        print(out)
+    return 0
+
+
+def _generate_folder(args: argparse.Namespace, gen, size: tuple[int, int]) -> int:
+    """--detections FOLDER: a shard per detection file, on --engine."""
+    from vgpi.commands.generate import generate_folder
+    from vgpi.formats.instructions_io import write_instructions
+
+    if args.attributes is not None and args.attribute_vocab is None:
+        raise SystemExit(
+            "vgpi generate: --attributes needs --attribute-vocab (attributes_vocab.txt)"
+        )
+    options = {
+        "drop_ambiguous": args.drop_ambiguous,
+        "class_list": args.class_list,
+        "class_dir": args.class_dir,
+        "sample_per_image": args.sample_per_image,
+    }
+    table = generate_folder(
+        gen.name,
+        args.detections,
+        size,
+        args.attributes if args.attributes is not None and args.attributes.is_dir() else None,
+        args.attribute_vocab,
+        _engine(args),
+        options,
+        check=lambda dets, path: _check_boxes_fit(dets, *size, path),
+    )
+    outs = write_instructions(table, args.out, uid_prefix=f"{gen.name}/")
+    print(f"{len(table)} instructions from {args.detections}", file=sys.stderr)
     for out in outs:
         print(out)
     return 0
@@ -499,7 +533,10 @@ def make_parser() -> argparse.ArgumentParser:
         "(the published scripts exactly)",
     )
     p.add_argument(
-        "--detections", type=Path, help="a detection .pth (file_name -> [[class, box+score]])"
+        "--detections",
+        type=Path,
+        help="a detection .pth (file_name -> [[class, box+score]]), or a folder of them (a shard "
+        "each, on --engine; image ids become FILE_STEM/IMAGE)",
     )
     p.add_argument("--attributes", type=Path, help="the attribute detection .pth, if any")
     p.add_argument(
@@ -533,6 +570,7 @@ def make_parser() -> argparse.ArgumentParser:
         type=int,
         help="gvcci-official / pseudoq-official: the script's seeded random.sample of N per image; default all",
     )
+    _add_engine(p)
     p.set_defaults(func=_cmd_generate)
 
     p = add(
