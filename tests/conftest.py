@@ -150,3 +150,50 @@ def tiny_owlv2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     image_processor = Owlv2ImageProcessor(size={"height": 64, "width": 64})
     Owlv2Processor(image_processor=image_processor, tokenizer=tokenizer).save_pretrained(folder)
     return folder
+
+
+@pytest.fixture(scope="session")
+def tiny_kosmos2(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny random Kosmos-2 with a letter-level XLM-R-style (Unigram) tokenizer made here, so
+    that nothing is downloaded; the processor adds Kosmos-2's grounding and 1,024 location tokens."""
+    pytest.importorskip("transformers")
+    import torch
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers
+    from transformers import (
+        CLIPImageProcessor,
+        Kosmos2Config,
+        Kosmos2ForConditionalGeneration,
+        Kosmos2Processor,
+        XLMRobertaTokenizerFast,
+    )
+
+    letters = [chr(c) for c in range(97, 123)]
+    words = ["<s>", "<pad>", "</s>", "<unk>", *letters, *("▁" + c for c in letters), ".", ",", "▁"]
+    tk = Tokenizer(models.Unigram([(w, -float(i)) for i, w in enumerate([*words, "<mask>"])], 3))
+    tk.pre_tokenizer, tk.decoder = pre_tokenizers.Metaspace(), decoders.Metaspace()
+    tokenizer = XLMRobertaTokenizerFast(
+        tokenizer_object=tk, bos_token="<s>", eos_token="</s>", unk_token="<unk>",
+        pad_token="<pad>", mask_token="<mask>", cls_token="<s>", sep_token="</s>",
+    )  # fmt: skip
+    images = CLIPImageProcessor(
+        size={"height": 56, "width": 56},
+        do_center_crop=False,
+        crop_size={"height": 56, "width": 56},
+    )
+    processor = Kosmos2Processor(image_processor=images, tokenizer=tokenizer)
+    config = Kosmos2Config(
+        text_config=dict(
+            vocab_size=len(processor.tokenizer), embed_dim=32, layers=1, attention_heads=2,
+            ffn_dim=64, max_position_embeddings=256,
+        ),
+        vision_config=dict(
+            hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
+            image_size=56, patch_size=14,
+        ),
+        latent_query_num=64,  # the processor's image-token count
+    )  # fmt: skip
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp("tiny-kosmos2")
+    Kosmos2ForConditionalGeneration(config).save_pretrained(folder)
+    processor.save_pretrained(folder)
+    return folder

@@ -139,3 +139,25 @@ def test_the_loop_fine_tunes_grounding_dino(
     assert (folder / "config.json").is_file() and (folder / "vgpi.json").is_file()
     assert main(["eval", "--model", f"hf:{folder}", "--data", str(sim_built), "--split", "test-e",
                  "--out", str(tmp_path / "ev")]) == 0  # fmt: skip
+
+
+def test_kosmos2_grounds_through_the_harness(
+    tiny_kosmos2: Path, sim_built: Path, tmp_path: Path
+) -> None:
+    from vgpi.formats import hf
+    from vgpi.models.hf import HFGrounder
+
+    model = HFGrounder(str(tiny_kosmos2))
+    assert model.kind == "kosmos-2" and model.identity["model_type"] == "kosmos-2"
+    scene = next(iter(hf.read_scenes(sim_built, with_depth=False).values()))
+    boxes = model.predict(scene, ["the red cup", "pick the left ball"])
+    assert boxes.shape == (2, 4) and np.isfinite(boxes).all()
+    assert (boxes[:, 0] >= 0).all() and (boxes[:, 2] <= scene.width).all()
+    # the post-processing on a known answer: patch 33 to patch 500 of the 32 x 32 grid
+    text = "<grounding><phrase> the red cup</phrase><object><patch_index_0033><patch_index_0500></object>"
+    _, entities = model.processor.post_process_generation(text)
+    assert np.allclose(entities[0][2][0], (0.046875, 0.046875, 0.640625, 0.484375))
+    out = tmp_path / "ev"
+    assert main(["eval", "--model", f"hf:{tiny_kosmos2}", "--data", str(sim_built),
+                 "--split", "test-e", "--out", str(out)]) == 0  # fmt: skip
+    assert json.loads((out / "results.json").read_text())["model"]["model_type"] == "kosmos-2"

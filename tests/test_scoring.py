@@ -455,7 +455,7 @@ def test_reproduce_takes_a_seed_list(monkeypatch: pytest.MonkeyPatch, tmp_path: 
 
     called: list[int] = []
 
-    def fake(out, quick, seed, data, log=print, text_encoder="minilm"):
+    def fake(out, quick, seed, data, log=print, text_encoder="minilm", backbones=()):
         called.append(seed)
         Path(out).mkdir(parents=True)
         return {"table2_results": [], "seed": seed}

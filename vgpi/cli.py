@@ -395,10 +395,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             raise SystemExit(
                 f"vgpi reproduce: --seeds takes numbers like 0,1,2, got {args.seeds!r}"
             ) from None
-        summary = reproduce_seeds(args.out, seeds, args.quick, args.data, log, args.text_encoder)
+        summary = reproduce_seeds(
+            args.out, seeds, args.quick, args.data, log, args.text_encoder, tuple(args.backbone)
+        )
     else:
         summary = reproduce(
-            args.out, args.quick, args.seed, args.data, log=log, text_encoder=args.text_encoder
+            args.out, args.quick, args.seed, args.data, log, args.text_encoder, tuple(args.backbone)
         )
     table = Path(summary["written"]["table2_md"]).read_text()
     print(table)
@@ -744,6 +746,13 @@ def make_parser() -> argparse.ArgumentParser:
         choices=("words", "minilm"),
         default="minilm",
         help="GET/SET text side: the frozen MiniLM (chosen on val) or the own word vocabulary",
+    )
+    p.add_argument(
+        "--backbone",
+        action="append",
+        default=[],
+        help="a pretrained grounder (hf:FOLDER or hub id): its zero-shot row in Table II and its "
+        "rule-based place row in Table III (repeatable)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_reproduce)

@@ -84,8 +84,11 @@ def reproduce(
     data: str | Path | None = None,
     log=print,
     text_encoder: str = "minilm",
+    backbones: tuple[str, ...] = (),
 ) -> dict:
-    """Run everything; return the paths of what was written."""
+    """Run everything; return the paths of what was written. `backbones` (e.g. `hf:FOLDER`):
+    pretrained grounders whose zero-shot row joins Table II and whose rule-based place row joins
+    Table III, as the paper's Z-S columns."""
     from vgpi.build import default_home
     from vgpi.commands.evaluate import run_eval, size_bias_runs
     from vgpi.eval.size_bias import plot, write_json
@@ -119,6 +122,13 @@ def reproduce(
             progress=False,
         )
         result_files.append(out / "zero-shot" / name / "results.json")
+    for spec in backbones:
+        model, meta = load_model(spec, seed)
+        meta = {**meta, "backbone": meta.get("label", meta["name"])}
+        where = out / "zero-shot" / meta["name"].replace("/", "_").replace(":", "_")
+        run_eval(model, meta, data, ["test-h", "test-r", "test-e"], seed=seed, out=where,
+                 progress=False)  # fmt: skip
+        result_files.append(where / "results.json")
     log(f"zero-shot baselines scored ({time.perf_counter() - t0:.0f} s)")
     settings = loop_settings(quick, seed, text_encoder)
     finals = {}
@@ -199,6 +209,7 @@ def reproduce(
         last = max(r.step for r in finals[(method, "env2")][2])
         get_pt, set_pt = str(run / f"get_step{last}.pt"), str(run / f"set_step{last}.pt")
         pairs += [(get_pt, "rule"), (get_pt, set_pt)]
+    pairs += [(spec, "rule") for spec in backbones]
     replayed = run_replay(pairs, data, "test-e", out / "replay", table3_config(seed, log))
     written["table3_md"] = str(
         _write(out / "tables" / "table3.md", online_table(replayed["rows"], "markdown"))
@@ -230,6 +241,7 @@ def reproduce_seeds(
     data: str | Path | None = None,
     log=print,
     text_encoder: str = "minilm",
+    backbones: tuple[str, ...] = (),
 ) -> dict:
     """`reproduce` once per seed (out/seed{n}), then Table II over all of them: each cell the mean
     +- sd over the seeds, gains tested with a paired bootstrap pooled over the seeds. The other
@@ -241,8 +253,7 @@ def reproduce_seeds(
     out = Path(out)
     t0 = time.perf_counter()
     runs = [
-        reproduce(out / f"seed{s}", quick, s, data, log=log, text_encoder=text_encoder)
-        for s in seeds
+        reproduce(out / f"seed{s}", quick, s, data, log, text_encoder, backbones) for s in seeds
     ]
     files = [Path(f) for r in runs for f in r["table2_results"]]
     results = load_results(files)

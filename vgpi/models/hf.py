@@ -7,7 +7,9 @@ Supported now (`AutoModelForZeroShotObjectDetection`), pre- and post-processed a
 cards document: Grounding DINO and MM-Grounding-DINO (lower-case text ending in ".",
 `post_process_grounded_object_detection`, the highest-scoring box for the phrase); OWLv2 and
 OWL-ViT (the instruction as the one text query; OWLv2 pads images to a square, so its boxes are
-scaled to the padded size, then clipped). With `snap`, the answer moves to the detector proposal
+scaled to the padded size, then clipped); Kosmos-2 (`Kosmos2ForConditionalGeneration`: the
+prompt `<grounding><phrase> {instruction}</phrase>`, greedy generation of the location tokens,
+`post_process_generation`'s first entity box, normalised to the image as the model card scales it). With `snap`, the answer moves to the detector proposal
 that overlaps it most, as GET chooses among proposals.
 """
 
@@ -29,8 +31,9 @@ ADAPTERS = {
     "mm-grounding-dino": "grounding-dino",
     "owlv2": "owl",
     "owlvit": "owl",
+    "kosmos-2": "kosmos-2",
 }
-KNOWN_ELSEWHERE = ("kosmos-2", "florence2")  # the next adapters to write
+KNOWN_ELSEWHERE = ("florence2",)  # the next adapter to write
 
 
 def grounding_dino_text(text: str) -> str:
@@ -119,9 +122,11 @@ class HFGrounder:
         from transformers import AutoModelForZeroShotObjectDetection, AutoProcessor
 
         self.processor = AutoProcessor.from_pretrained(spec, local_files_only=local)
-        self.model = AutoModelForZeroShotObjectDetection.from_pretrained(
-            spec, local_files_only=local
-        ).eval()
+        if kind == "kosmos-2":
+            from transformers import Kosmos2ForConditionalGeneration as Model
+        else:
+            Model = AutoModelForZeroShotObjectDetection
+        self.model = Model.from_pretrained(spec, local_files_only=local).eval()
         self.device = device
         self.model.to(device)
         self.snap = snap
@@ -172,6 +177,37 @@ class HFGrounder:
         )
         return post(raw, threshold=0.0, target_sizes=[size])[0]
 
+    def _kosmos2(self, image, text: str, scene: Scene) -> np.ndarray:
+        """Kosmos-2's box for the phrase (pixels), the whole image when it names none."""
+        import torch
+
+        prompt = f"<grounding><phrase> {' '.join(text.split())}</phrase>"
+        inputs = self.processor(text=prompt, images=image, return_tensors="pt")
+        inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+        with torch.no_grad():
+            ids = self.model.generate(
+                pixel_values=inputs["pixel_values"],
+                input_ids=inputs["input_ids"],
+                attention_mask=inputs["attention_mask"],
+                image_embeds=None,
+                image_embeds_position_mask=inputs["image_embeds_position_mask"],
+                use_cache=True,
+                max_new_tokens=8,  # <object> <patch_index_a> <patch_index_b> </object> and slack
+                do_sample=False,
+            )
+        decoded = self.processor.batch_decode(ids, skip_special_tokens=False)[0]
+        _, entities = self.processor.post_process_generation(decoded)
+        boxes = [b for _, _, bs in entities for b in bs]
+        if not boxes:
+            return np.array([0.0, 0.0, scene.width, scene.height])
+        x1, y1, x2, y2 = boxes[0]
+        return best_box(
+            np.array([[x1 * scene.width, y1 * scene.height, x2 * scene.width, y2 * scene.height]]),
+            np.ones(1),
+            scene.width,
+            scene.height,
+        )
+
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         from PIL import Image
 
@@ -179,6 +215,10 @@ class HFGrounder:
             image = im.convert("RGB")
         out = np.zeros((len(texts), 4), np.float64)
         for k, text in enumerate(texts):
+            if self.kind == "kosmos-2":
+                box = self._kosmos2(image, text, scene)
+                out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
+                continue
             if self.kind == "owl":
                 res = self._owl(image, text, scene)
             else:
