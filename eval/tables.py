@@ -128,14 +128,20 @@ def significant(a: dict, b: dict, split: str, seed: int = 0) -> bool | None:
 
 
 def merge_seeds(results: list[dict]) -> list[dict]:
-    """One result per (backbone, method, step): results of several seeds become one whose
-    precision is the mean, with `sd` and `seeds` beside it and their folders in `_dirs`."""
+    """One result per (backbone, method, environment, step): results of several seeds become one
+    whose precision is the mean, with `sd` and `seeds` beside it and their folders in `_dirs`.
+    (ENV1's and ENV2's runs share step numbers; they are different cells, never seeds.)"""
     import numpy as np
 
     groups: dict[tuple, list[dict]] = {}
     for r in results:
         m = r["model"]
-        key = (m.get("backbone", m["name"]), m.get("method", "zero-shot"), m.get("step"))
+        key = (
+            m.get("backbone", m["name"]),
+            m.get("method", "zero-shot"),
+            m.get("env"),
+            m.get("step"),
+        )
         groups.setdefault(key, []).append(r)
     out = []
     for rs in groups.values():

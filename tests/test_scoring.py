@@ -464,3 +464,25 @@ def test_reproduce_takes_a_seed_list(monkeypatch: pytest.MonkeyPatch, tmp_path: 
     summary = rep.reproduce_seeds(tmp_path / "r", [0, 1, 2], quick=True)
     assert called == [0, 1, 2] and summary["seed"] == "0,1,2"
     assert (tmp_path / "r" / "tables" / "table2.md").is_file()
+
+
+def test_env1_and_env2_runs_at_the_same_step_are_different_cells() -> None:
+    """ENV1's and ENV2's loops both have a step 8: two cells of Table II, never two seeds."""
+    from vgpi.eval.tables import merge_seeds, offline_table
+
+    def result(env: str, split: str, p: float) -> dict:
+        model = {
+            "name": "get_step8.pt",
+            "backbone": "GET",
+            "method": "gvcci",
+            "env": env,
+            "step": 8,
+        }
+        return {"model": model, "splits": {split: {"pick": {"precision@0.5": p}}}}
+
+    merged = merge_seeds([result("env1", "test-h", 0.4), result("env2", "test-e", 0.2)])
+    assert len(merged) == 2 and all(
+        "sd" not in r["splits"][s]["pick"] for r in merged for s in r["splits"]
+    )
+    md = offline_table([result("env1", "test-h", 0.4), result("env2", "test-e", 0.2)])
+    assert "| GET | Test-H | - | **40.0** |" in md and "| GET | Test-E | - | **20.0** |" in md

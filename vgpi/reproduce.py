@@ -246,16 +246,29 @@ def reproduce_seeds(
     """`reproduce` once per seed (out/seed{n}), then Table II over all of them: each cell the mean
     +- sd over the seeds, gains tested with a paired bootstrap pooled over the seeds. The other
     tables are the first seed's."""
-    import shutil
-
-    from vgpi.eval.tables import load_results, offline_table
-
     out = Path(out)
     t0 = time.perf_counter()
     runs = [
         reproduce(out / f"seed{s}", quick, s, data, log, text_encoder, backbones) for s in seeds
     ]
-    files = [Path(f) for r in runs for f in r["table2_results"]]
+    written = seed_tables(out, seeds, [Path(f) for r in runs for f in r["table2_results"]])
+    summary = {
+        "commit": _git_commit(),
+        "seconds": round(time.perf_counter() - t0, 1),
+        "quick": quick,
+        "seed": ",".join(str(s) for s in seeds),
+        "written": written,
+    }
+    _write(out / "reproduce.json", json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def seed_tables(out: Path, seeds: list[int], files: list[Path]) -> dict:
+    """Table II over the seeds' result files (mean +- sd), the other tables from the first seed."""
+    import shutil
+
+    from vgpi.eval.tables import load_results, offline_table
+
     results = load_results(files)
     written = {}
     for fmt, suffix in (("markdown", "md"), ("latex", "tex")):
@@ -268,12 +281,4 @@ def reproduce_seeds(
             (out / "tables").mkdir(parents=True, exist_ok=True)
             shutil.copy(src, out / "tables" / name)
             written[name.replace(".", "_")] = str(out / "tables" / name)
-    summary = {
-        "commit": _git_commit(),
-        "seconds": round(time.perf_counter() - t0, 1),
-        "quick": quick,
-        "seed": ",".join(str(s) for s in seeds),
-        "written": written,
-    }
-    _write(out / "reproduce.json", json.dumps(summary, indent=2, default=str) + "\n")
-    return summary
+    return written
