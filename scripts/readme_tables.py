@@ -23,6 +23,12 @@ def main() -> None:
     run = Path(sys.argv[1] if len(sys.argv) > 1 else "vgpi-reproduce")
     readme = Path(sys.argv[2] if len(sys.argv) > 2 else "README.md")
     meta = json.loads((run / "reproduce.json").read_text())
+    seeds = sorted(run.glob("seed*/reproduce.json"))
+    if seeds:  # the tables again from the seeds' result files, with the landed table code
+        from vgpi.reproduce import seed_tables
+
+        files = [Path(f) for m in seeds for f in json.loads(m.read_text())["table2_results"]]
+        seed_tables(run, [int(m.parent.name[4:]) for m in seeds], files)
     commit = meta.get("commit") or "unknown commit"
     stamp = (
         f"_Written by `make tables` from `{run}` (commit {commit}, "
