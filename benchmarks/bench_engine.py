@@ -1,7 +1,8 @@
 """Benchmark: `vgpi build` (VGPI-Sim rendering) on the local engine and on a local Ray, 1 and 2
 workers, at one scale: whole-process wall time, and whether the folders are byte-identical.
 
-    python benchmarks/bench_engine.py [SCALE]      # default 2 (twice VGPI-Sim's size)
+    python benchmarks/bench_engine.py [SCALE] [--two]   # default scale 2; --two: only the
+                                                        # 2-process / 2-worker rows
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ def same(a: Path, b: Path) -> bool:
 
 
 def main() -> None:
-    scale = sys.argv[1] if len(sys.argv) > 1 else "2"
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    scale = args[0] if args else "2"
     tmp = Path(tempfile.mkdtemp())
     runs = {
         "local, 1 process": ("--engine", "local", "--workers", "1"),
@@ -42,6 +44,8 @@ def main() -> None:
         "ray, 1 worker": ("--engine", "ray", "--workers", "1"),
         "ray, 2 workers": ("--engine", "ray", "--workers", "2"),
     }
+    if "--two" in sys.argv:
+        runs = {k: v for k, v in runs.items() if "2" in k}
     times, folders = {}, {}
     for name, extra in runs.items():
         out = tmp / name.split(",")[0].replace(" ", "") / name.split(", ")[1].replace(" ", "_")
