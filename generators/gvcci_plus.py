@@ -25,7 +25,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from vgpi.boxes import box_centers
-from vgpi.generators.gvcci import GvcciConfig, _Expressions, ambiguous, assemble, expressions
+from vgpi.generators.gvcci import (
+    GvcciConfig,
+    _Expressions,
+    _group_rank,
+    ambiguous,
+    assemble,
+    expressions,
+)
 from vgpi.generators.preprocess import Objects, SceneInput, preprocess
 from vgpi.model import InstructionTable
 
@@ -58,13 +65,10 @@ class GvcciPlusConfig:
 
 def _groups(keys: np.ndarray, values: np.ndarray):
     """Per object: its 0-based rank by `values` within its key group, and the group's size."""
-    order = np.lexsort((values, keys))
-    k = keys[order]
-    starts = np.searchsorted(k, k, side="left")
-    ends = np.searchsorted(k, k, side="right")
+    order, starts, ends, sorted_rank = _group_rank(keys, values)
     rank = np.empty(len(keys), np.int64)
     size = np.empty(len(keys), np.int64)
-    rank[order] = np.arange(len(k)) - starts
+    rank[order] = sorted_rank
     size[order] = ends - starts
     return rank, size
 
