@@ -147,6 +147,16 @@ def _group_rank(keys: np.ndarray, values: np.ndarray):
     return order, starts, ends, np.arange(len(k)) - starts
 
 
+def group_ranks(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per item: its 0-based rank by `values` within its key group, and the group's size."""
+    order, starts, ends, sorted_rank = _group_rank(keys, values)
+    rank = np.empty(len(keys), np.int64)
+    size = np.empty(len(keys), np.int64)
+    rank[order] = sorted_rank
+    size[order] = ends - starts
+    return rank, size
+
+
 def same_group_relations(
     keys: np.ndarray, centers: np.ndarray, align: float
 ) -> list[tuple[int, str, str]]:

@@ -28,10 +28,10 @@ from vgpi.boxes import box_centers
 from vgpi.generators.gvcci import (
     GvcciConfig,
     _Expressions,
-    _group_rank,
     ambiguous,
     assemble,
     expressions,
+    group_ranks,
 )
 from vgpi.generators.preprocess import Objects, SceneInput, preprocess
 from vgpi.model import InstructionTable
@@ -63,16 +63,6 @@ class GvcciPlusConfig:
     seed: int = 0
 
 
-def _groups(keys: np.ndarray, values: np.ndarray):
-    """Per object: its 0-based rank by `values` within its key group, and the group's size."""
-    order, starts, ends, sorted_rank = _group_rank(keys, values)
-    rank = np.empty(len(keys), np.int64)
-    size = np.empty(len(keys), np.int64)
-    rank[order] = sorted_rank
-    size[order] = ends - starts
-    return rank, size
-
-
 def more_expressions(objs: Objects, config: GvcciPlusConfig) -> _Expressions:
     """Ordinal and robot's-view expressions for every object that belongs to a group."""
     ex = _Expressions()
@@ -90,8 +80,8 @@ def more_expressions(objs: Objects, config: GvcciPlusConfig) -> _Expressions:
         (colour, "VI/category+attribute", phrase),
     ):
         usable = attrs != "" if fam.endswith("attribute") else np.ones(len(objs), bool)
-        left, n = _groups(key, centers[:, 0])
-        back, _ = _groups(key, centers[:, 1])  # image y grows towards the camera: rank 0 = back
+        left, n = group_ranks(key, centers[:, 0])
+        back, _ = group_ranks(key, centers[:, 1])  # image y grows towards the camera: rank 0 = back
         right, front = n - 1 - left, n - 1 - back
         for k in np.flatnonzero(usable & (n >= 2)).tolist():
             name = names[k]

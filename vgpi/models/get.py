@@ -28,6 +28,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from vgpi.boxes import box_iou
+from vgpi.generators.gvcci import group_ranks as ranks_in_groups
 from vgpi.model import Scene
 
 ARCHITECTURE = "vgpi-proposal-transformer-v1"
@@ -126,19 +127,6 @@ def proposal_geometry(boxes: np.ndarray, scores: np.ndarray, width: int, height:
     )
 
 
-def _ranks(values: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each item's 0-based rank by `values` among the items of its group, and the group's size."""
-    order = np.lexsort((np.arange(len(values)), values, groups))
-    rank = np.empty(len(values), np.int64)
-    size = np.empty(len(values), np.int64)
-    g = groups[order]
-    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-    lengths = np.diff(np.r_[starts, len(g)])
-    rank[order] = np.arange(len(g)) - np.repeat(starts, lengths)
-    size[order] = np.repeat(lengths, lengths)
-    return rank, size
-
-
 def group_features(boxes: np.ndarray, labels: list[str], attributes: list[str]) -> np.ndarray:
     """(P, GROUP_FEATURES): where each proposal stands among the proposals of its own category and
     of its own colour + category (what "the leftmost cup", "the second red ball from the right",
@@ -149,8 +137,8 @@ def group_features(boxes: np.ndarray, labels: list[str], attributes: list[str]) 
     out = []
     for keys in (labels, [f"{a} {c}" for a, c in zip(attributes, labels)]):
         _, groups = np.unique(np.asarray(keys, dtype=object).astype(str), return_inverse=True)
-        left, n = _ranks(cx, groups)
-        top, _ = _ranks(cy, groups)
+        left, n = ranks_in_groups(groups, cx)
+        top, _ = ranks_in_groups(groups, cy)
         right, bottom = n - 1 - left, n - 1 - top
         out += [np.minimum(r, 4) / 4 for r in (left, right, top, bottom)]
         out += [np.minimum(n - 1, 4) / 4, (left + 0.5) / n]
