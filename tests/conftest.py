@@ -197,3 +197,62 @@ def tiny_kosmos2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     Kosmos2ForConditionalGeneration(config).save_pretrained(folder)
     processor.save_pretrained(folder)
     return folder
+
+
+@pytest.fixture(scope="session")
+def tiny_florence2(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny random Florence-2 (native in transformers 5: DaViT of 4 one-block stages, a 1-layer
+    BART) with a byte-level BPE tokenizer made here (every byte a token, no merges) and
+    Florence-2's location and task tokens; nothing is downloaded."""
+    pytest.importorskip("transformers")
+    import torch
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers
+    from transformers import (
+        BartTokenizerFast,
+        CLIPImageProcessor,
+        Florence2Config,
+        Florence2ForConditionalGeneration,
+        Florence2Processor,
+    )
+
+    special = ["<s>", "<pad>", "</s>", "<unk>"]
+    vocab = {t: i for i, t in enumerate(special + sorted(pre_tokenizers.ByteLevel.alphabet()))}
+    tk = Tokenizer(models.BPE(vocab=vocab, merges=[], unk_token="<unk>"))
+    tk.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tk.decoder = decoders.ByteLevel()
+    tokenizer = BartTokenizerFast(
+        tokenizer_object=tk, bos_token="<s>", eos_token="</s>", unk_token="<unk>",
+        pad_token="<pad>", mask_token="<mask>", cls_token="<s>", sep_token="</s>",
+        extra_special_tokens={"image_token": "<image>"},
+    )  # fmt: skip
+    tokenizer.add_tokens(
+        [f"<loc_{i}>" for i in range(1000)] + ["<od>", "</od>", "<ground>", "<obj>"]
+    )
+    images = CLIPImageProcessor(
+        size={"height": 64, "width": 64}, do_center_crop=False,
+        crop_size={"height": 64, "width": 64}, image_seq_length=5,  # 2 x 2 patches + a pooled one
+    )  # fmt: skip
+    processor = Florence2Processor(
+        image_processor=images,
+        tokenizer=tokenizer,
+        post_processor_config={"phrase_grounding": {"banned_grounding_tokens": ["the image"]}},
+    )
+    config = Florence2Config(
+        text_config=dict(
+            model_type="bart", vocab_size=len(tokenizer), d_model=32, encoder_layers=1,
+            decoder_layers=1, encoder_attention_heads=2, decoder_attention_heads=2,
+            encoder_ffn_dim=64, decoder_ffn_dim=64, max_position_embeddings=256,
+            pad_token_id=tokenizer.pad_token_id, bos_token_id=tokenizer.bos_token_id,
+            eos_token_id=tokenizer.eos_token_id, decoder_start_token_id=tokenizer.eos_token_id,
+        ),
+        vision_config=dict(
+            embed_dim=[8, 16, 16, 32], depths=[1, 1, 1, 1], num_heads=[1, 1, 1, 1],
+            num_groups=[1, 1, 1, 1], window_size=2, projection_dim=32,
+        ),
+        image_token_id=tokenizer.image_token_id,
+    )  # fmt: skip
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp("tiny-florence2")
+    Florence2ForConditionalGeneration(config).save_pretrained(folder)
+    processor.save_pretrained(folder)
+    return folder

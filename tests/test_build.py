@@ -250,3 +250,52 @@ def build_official_quiet(src: Path, out: Path) -> Path:
     from vgpi.build import build_official
 
     return build_official(src, out)
+
+
+def test_shards_are_written_a_row_group_at_a_time_with_the_same_bytes(tmp_path: Path) -> None:
+    """Rows that arrive one at a time give the bytes of the whole table written at once, in row
+    groups of 100 where rows hold images (a build's memory is a row group, not a shard)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(0)
+    table = pa.table(
+        {
+            "image": [{"bytes": rng.bytes(64), "path": f"{i}.png"} for i in range(250)],
+            "n": np.arange(250),
+        }
+    )
+    hf.write_parquet(table, tmp_path / "whole.parquet")
+    writer = hf.ShardWriter(tmp_path / "rows.parquet", table.schema)
+    for i in range(250):
+        writer.write(table.slice(i, 1))
+    assert writer.close() == 250
+    assert (tmp_path / "rows.parquet").read_bytes() == (tmp_path / "whole.parquet").read_bytes()
+    meta = pq.ParquetFile(tmp_path / "rows.parquet").metadata
+    assert [meta.row_group(k).num_rows for k in range(meta.num_row_groups)] == [100, 100, 50]
+    assert pq.read_table(tmp_path / "rows.parquet").equals(table)
+
+
+def test_scene_shards_keep_scenes_without_their_pixels(tmp_path: Path) -> None:
+    """What a build keeps of a written scene: no pixels or depth; a test scene's image waits in
+    a file (its test config embeds it); environments out of order are refused."""
+    import dataclasses
+
+    from vgpi.build import SceneShards
+    from vgpi.errors import VgpiError
+    from vgpi.sim.dataset import SPLITS, build_split_scenes, scaled
+
+    shards = SceneShards(tmp_path)
+    spec = scaled(next(s for s in SPLITS if s.name == "test-e"), 0.1)
+    scenes, _ = build_split_scenes(spec, 0, workers=1, sink=shards.add)
+    assert all(s.image is None and s.depth is None and s.instance_map is None for s in scenes)
+    assert all(s.read_image_bytes()[:4] == b"\x89PNG" for s in scenes)
+    with pytest.raises(VgpiError, match="arrived out of order"):
+        shards.add(dataclasses.replace(scenes[0], image_id="x/0", environment="env1"))
+    assert shards.close() == {"env2": len(scenes)}
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(tmp_path / hf.shard_path(hf.SCENES, "env2"))
+    written = hf.scenes_from_arrow(rows)
+    assert [s.image_id for s in written] == [s.image_id for s in scenes]
+    assert all(s.depth is not None and s.image for s in written)

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from vgpi.engine import Engine, map_ordered
+from vgpi.engine import Engine, imap_ordered, map_ordered
 from vgpi.errors import VgpiError
 from vgpi.testing import engine_die_once as _die_once
+from vgpi.testing import engine_mark as _mark
 from vgpi.testing import engine_square as _square
 
 ray = pytest.importorskip("ray", reason="the Ray engine needs vgpi[ray]")
@@ -29,6 +30,18 @@ def test_results_come_back_in_the_jobs_order(local_ray) -> None:
     jobs = list(range(40))
     assert map_ordered(_square, jobs, Engine("ray", 2), progress=False) == [x * x for x in jobs]
     assert map_ordered(_square, jobs, Engine("local", 2), progress=False) == [x * x for x in jobs]
+
+
+@pytest.mark.parametrize("name", ["ray", "local"])
+def test_results_stream_in_order_before_the_stage_ends(
+    local_ray, tmp_path: Path, name: str
+) -> None:
+    """A writer gets the first result while most jobs have not started (bounded memory)."""
+    jobs = [(str(tmp_path), x) for x in range(60)]
+    results = imap_ordered(_mark, jobs, Engine(name, 2), progress=False)
+    assert next(results) == 0
+    assert len(list(tmp_path.iterdir())) < 30
+    assert list(results) == list(range(1, 60))
 
 
 def test_a_killed_task_is_retried_and_the_output_is_complete(local_ray, tmp_path: Path) -> None:

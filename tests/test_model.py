@@ -93,3 +93,21 @@ def test_group_features_rank_proposals_within_their_category_and_colour() -> Non
     p = pair_features(boxes, labels, colours, 100, 100)
     assert p.shape == (4, 4, 9) and p[0, 2, 6] == 1 and p[0, 3, 6] == 0 and p[0, 2, 7] == 1
     assert np.isclose(p[0, 1, 0], 0.8)  # 20 px to the right of a 100 px image, x4
+
+
+def test_selecting_rows_keeps_every_column() -> None:
+    """`select` once dropped the ground-truth target and the place region (they came back -1 /
+    NaN): a build that wrote a test config in chunks lost its targets."""
+    table = InstructionTable.from_columns(
+        uid=["a", "b", "c"],
+        image_id=["i", "i", "j"],
+        action=["pick", "place", "pick"],
+        text=["x", "y", "z"],
+        box=np.arange(12, dtype=np.float32).reshape(3, 4),
+        generator="g",
+        target_instance=np.array([4, -1, 7], np.int32),
+        place_region=np.array([[np.nan] * 4, [1, 2, 3, 4], [np.nan] * 4], np.float32),
+    )
+    part = table.select(np.array([1, 2]))
+    assert part.target_instance.tolist() == [-1, 7]
+    assert part.place_region[0].tolist() == [1, 2, 3, 4] and np.isnan(part.place_region[1]).all()

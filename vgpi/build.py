@@ -12,6 +12,8 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from vgpi import __version__
 from vgpi.errors import Problem, ValidationError, VgpiError
 from vgpi.formats import hf
@@ -58,13 +60,73 @@ def _scene_environment_splits(scenes: list[Scene]) -> dict[str, list[Scene]]:
     return dict(sorted(out.items()))
 
 
+class SceneShards:
+    """The `scenes` config written as scenes arrive (one shard an environment, environments in
+    order), so a build's memory does not grow with its pixels: `add` returns the scene without
+    them (a test scene's image, which its test config embeds, waits in a file in the build's
+    temporary folder)."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.spill = tmp / ".spill"
+        self.rows: dict[str, int] = {}
+        self._env: str | None = None
+        self._writer: hf.ShardWriter | None = None
+        self._spilled = 0
+
+    def add(self, scene: Scene, row=None) -> Scene:
+        """Write one scene (`row`: its `hf.scene_arrow` row when a worker already encoded it)."""
+        import dataclasses
+
+        if scene.environment != self._env:
+            if scene.environment in self.rows or (
+                self._env is not None and scene.environment < self._env
+            ):
+                raise VgpiError(
+                    f"scene {scene.image_id}: environment {scene.environment} arrived out of order"
+                )
+            self._close_env()
+            self._env = scene.environment
+            self._writer = hf.ShardWriter(
+                self.tmp / hf.shard_path(hf.SCENES, scene.environment),
+                hf.features("scenes").arrow_schema,
+            )
+        row = row if row is not None else hf.scene_arrow([scene])
+        self._writer.write(row)  # type: ignore[union-attr]
+        light = dataclasses.replace(scene, image=None, depth=None, instance_map=None)
+        if "train" not in scene.subset and scene.image_path is None:
+            self.spill.mkdir(parents=True, exist_ok=True)
+            self._spilled += 1
+            path = self.spill / f"{self._spilled}.png"
+            path.write_bytes(row.column("image")[0]["bytes"].as_py())
+            light = dataclasses.replace(light, image_path=str(path))
+        return light
+
+    def _close_env(self) -> None:
+        if self._writer is not None and self._env is not None:
+            self.rows[self._env] = self._writer.close()
+            self._writer = None
+
+    def close(self) -> dict[str, int]:
+        """Finish the last shard; the rows of each environment's shard."""
+        self._close_env()
+        return self.rows
+
+
+Inputs = BuildInputs | Callable[[SceneShards], BuildInputs]
+
+
 def write_dataset(
-    inputs: BuildInputs, out: str | Path, version: str = DATASET_VERSION, overwrite: bool = False
+    inputs: Inputs, out: str | Path, version: str = DATASET_VERSION, overwrite: bool = False
 ) -> Path:
     """Write, validate and atomically move a dataset folder into place; return its path.
 
+    `inputs`: everything at once, or a function that renders its scenes into the given
+    `SceneShards` as they come (VGPI-Sim) and returns the rest.
     `overwrite`: `out` may hold files vgpi did not write; they are kept (vgpi's files go in
     beside them), and a build that would replace one of them is refused."""
+    import dataclasses
+
     from tqdm.auto import tqdm
 
     from vgpi.validate import validate_folder
@@ -76,24 +138,39 @@ def write_dataset(
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        scenes_by_id = {s.image_id: s for s in inputs.scenes}
-        tables: dict[tuple[str, str], object] = {}
-        for env, group in _scene_environment_splits(inputs.scenes).items():
-            tables[(hf.SCENES, env)] = group
-        for config, table in inputs.configs.items():
-            tables[(config, hf.split_name(config))] = table
+        scene_shards = SceneShards(tmp)
+        if callable(inputs):
+            inputs = inputs(scene_shards)
+        else:
+            groups = _scene_environment_splits(inputs.scenes).values()
+            light = [scene_shards.add(s) for group in groups for s in group]
+            inputs = dataclasses.replace(inputs, scenes=light)
         shards: dict[str, dict[str, int]] = {}
         files: dict[str, dict] = {}
-        for (config, split), payload in tqdm(tables.items(), desc="writing shards", unit="shard"):
-            if config == hf.SCENES:
-                arrow = hf.scene_arrow(payload)  # type: ignore[arg-type]
-            else:
-                embed = scenes_by_id if hf.config_kind(config) == "test" else None
-                arrow = hf.instruction_arrow(payload, embed)  # type: ignore[arg-type]
+
+        def record(config: str, split: str, rows: int) -> None:
             rel = hf.shard_path(config, split)
-            hf.write_parquet(arrow, tmp / rel)
-            shards.setdefault(config, {})[split] = arrow.num_rows
-            files[rel] = {"sha256": hf.sha256_file(tmp / rel), "rows": arrow.num_rows}
+            shards.setdefault(config, {})[split] = rows
+            files[rel] = {"sha256": hf.sha256_file(tmp / rel), "rows": rows}
+
+        for env, rows in scene_shards.close().items():
+            record(hf.SCENES, env, rows)
+        scenes_by_id = {s.image_id: s for s in inputs.scenes}
+        for config, table in tqdm(inputs.configs.items(), desc="writing shards", unit="shard"):
+            split = hf.split_name(config)
+            test = hf.config_kind(config) == "test"
+            kind = "test" if test else "train"
+            writer = hf.ShardWriter(
+                tmp / hf.shard_path(config, split), hf.features(kind).arrow_schema
+            )
+            step = writer.row_group  # a row group's rows at a time: memory bounded by one
+            for start in range(0, len(table), step):
+                chunk = table.select(np.arange(start, min(start + step, len(table))))
+                writer.write(hf.instruction_arrow(chunk, scenes_by_id if test else None))
+            record(config, split, writer.close())
+        shutil.rmtree(scene_shards.spill, ignore_errors=True)
+        table = chunk = None  # type: ignore[assignment]
+        inputs = dataclasses.replace(inputs, configs={})  # written: free them before validating
         manifest = {
             "name": inputs.name,
             "dataset_version": version,
@@ -131,7 +208,7 @@ def _from_temporary(problem: Problem, tmp: Path, out: Path, inputs: BuildInputs)
     m = re.search(r"\((.+)\)$", str(problem.record or ""))
     if m:
         scene = next((s for s in inputs.scenes if s.image_id == m.group(1)), None)
-        if scene is not None and scene.image_path:
+        if scene is not None and scene.image_path and not scene.image_path.startswith(str(tmp)):
             return Problem(scene.image_path, None, problem.message)
     return Problem(problem.file.replace(str(tmp), str(out)), problem.record, problem.message)
 

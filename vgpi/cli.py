@@ -368,6 +368,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 ("group_ranks", args.group_ranks or None),
                 ("pair_bias", args.pair_bias or None),
                 ("model", args.model),
+                ("detector", args.detector),
+                ("device", args.device),
                 ("eval_splits", tuple(args.eval_splits.split(",")) if args.eval_splits else None),
             )
             if v is not None
@@ -713,6 +715,13 @@ def make_parser() -> argparse.ArgumentParser:
         help="fine-tune this model in the loop instead of a new GET (hf:FOLDER: Grounding DINO "
         "with its own detection loss; place by the rule, no SET)",
     )
+    p.add_argument(
+        "--detector",
+        help="hf:FOLDER (Grounding DINO): detect each train scene when it arrives, as vgpi detect "
+        "does (its stored detections are not used; scenes need only their images); implies "
+        "--at-arrival",
+    )
+    p.add_argument("--device", default="cpu", help="the detector's device (cpu, cuda)")
     p.add_argument(
         "--group-ranks",
         action="store_true",

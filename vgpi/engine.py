@@ -9,7 +9,7 @@ Results never depend on the engine or on the number of workers: every job carrie
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,6 +80,14 @@ def _reachable(address: str, timeout: float = 3.0) -> None:
 
 
 def map_ordered(
+    fn: Callable[[Any], Any], jobs: Sequence[Any], engine: Engine = Engine(), **options: Any
+) -> list[Any]:
+    """[fn(job) for job in jobs], computed on the engine; the order of `jobs` is kept
+    (`options`: those of `imap_ordered`)."""
+    return list(imap_ordered(fn, jobs, engine, **options))
+
+
+def imap_ordered(
     fn: Callable[[Any], Any],
     jobs: Sequence[Any],
     engine: Engine = Engine(),
@@ -87,54 +95,58 @@ def map_ordered(
     unit: str = "job",
     progress: bool = True,
     initializer: Callable[[], None] | None = None,
-) -> list[Any]:
-    """[fn(job) for job in jobs], computed on the engine; the order of `jobs` is kept."""
+) -> Iterator[Any]:
+    """fn(job) for each job, yielded in the jobs' order as soon as it and those before it are
+    done: the caller writes results as they come, and only a few wait in memory."""
     from tqdm.auto import tqdm
 
     check_engine(engine)
     bar = tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress)
     try:
         if engine.name == "ray":
-            return _ray_map(fn, jobs, engine, bar)
+            yield from _ray_imap(fn, jobs, engine, bar)
+            return
         workers = engine.workers if engine.workers is not None else min(2, os.cpu_count() or 1)
         if workers > 1 and len(jobs) > 4:
             import multiprocessing as mp
 
             with mp.get_context("fork").Pool(workers, initializer=initializer) as pool:
-                out = []
                 for r in pool.imap(fn, jobs, chunksize=4):
-                    out.append(r)
                     bar.update(1)
-                return out
-        out = []
+                    yield r
+            return
         for j in jobs:
-            out.append(fn(j))
+            r = fn(j)
             bar.update(1)
-        return out
+            yield r
     finally:
         bar.close()
 
 
-def _ray_map(fn, jobs: Sequence[Any], engine: Engine, bar) -> list[Any]:
+def _ray_imap(fn, jobs: Sequence[Any], engine: Engine, bar) -> Iterator[Any]:
     ray = ray_session(engine)
     task = ray.remote(max_retries=engine.retries)(fn)
     limit = engine.workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
     refs: dict[Any, int] = {}
-    results: list[Any] = [None] * len(jobs)
+    done_early: dict[int, Any] = {}
     pending = iter(enumerate(jobs))
+    next_k = 0
 
     def submit(n: int) -> None:
         for k, job in _take(pending, n):
             refs[task.remote(job)] = k
 
-    submit(2 * limit)  # bounded: at most twice the workers' jobs wait in the cluster
+    window = 2 * limit  # bounded: at most twice the workers' jobs in flight or waiting their turn
+    submit(window)
     while refs:
         done, _ = ray.wait(list(refs), num_returns=1)
         for ref in done:
-            results[refs.pop(ref)] = ray.get(ref)
+            done_early[refs.pop(ref)] = ray.get(ref)
             bar.update(1)
-        submit(len(done))
-    return results
+        while next_k in done_early:
+            yield done_early.pop(next_k)
+            next_k += 1
+        submit(window - len(refs) - len(done_early))
 
 
 def _take(it: Iterable, n: int):

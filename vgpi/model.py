@@ -394,5 +394,9 @@ class InstructionTable:
         """Rows by a boolean mask or an index array."""
         cols = {name: getattr(self, name)[index] for name in _TABLE_TEXT_COLUMNS}
         return InstructionTable(
-            **cols, box=self.box[index], reference_box=self.reference_box[index]
+            **cols,
+            box=self.box[index],
+            reference_box=self.reference_box[index],
+            target_instance=self.target_instance[index],
+            place_region=self.place_region[index],
         )

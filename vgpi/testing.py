@@ -127,3 +127,14 @@ def engine_die_once(args: tuple[str, int]) -> int:
         Path(marker).write_text("killed once")
         os._exit(1)
     return x + 100
+
+
+def engine_mark(args: tuple[str, int]) -> int:
+    """A job that leaves a file when it starts (how many jobs ran before a result was taken)."""
+    import time
+    from pathlib import Path
+
+    folder, x = args
+    Path(folder, f"{x}").write_text("started")
+    time.sleep(0.05)
+    return x

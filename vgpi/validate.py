@@ -192,80 +192,108 @@ def _check_scenes(
     test_hashes: dict[str, str],
 ) -> list[Problem]:
     problems: list[Problem] = []
-    table = pq.read_table(
-        path,
-        columns=["image_id", "subset", "width", "height", "image", "image_sha256", "detections"],
-    )
-    ids = table.column("image_id").to_pylist()
-    subsets = table.column("subset").to_pylist()
-    widths = table.column("width").to_pylist()
-    heights = table.column("height").to_pylist()
-    images = table.column("image").combine_chunks().field("bytes").to_pylist()
-    shas = table.column("image_sha256").to_pylist()
-    dets = table.column("detections").to_pylist()
-    for i, image_id in enumerate(ids):
-        rec = f"row {i} ({image_id})"
-        if image_id in sizes:
-            problems.append(Problem(str(path), rec, "duplicate image id"))
-            continue
-        sizes[image_id] = (widths[i], heights[i])
-        msg = _check_image(images[i], widths[i], heights[i])
-        if msg:
-            problems.append(Problem(str(path), rec, msg))
-            continue
-        sha = hashlib.sha256(images[i]).hexdigest()
-        if sha != shas[i]:
-            problems.append(Problem(str(path), rec, "image_sha256 does not match the image bytes"))
-        (train_hashes if "train" in subsets[i] else test_hashes).setdefault(sha, image_id)
-        boxes = np.array(dets[i]["boxes"], np.float64).reshape(-1, 4)
-        if not np.isfinite(boxes).all():
-            problems.append(Problem(str(path), rec, "a detection box is not finite"))
+    columns = ["image_id", "subset", "width", "height", "image", "image_sha256", "detections"]
+    i = -1
+    for batch in pq.ParquetFile(path).iter_batches(hf.IMAGE_ROW_GROUP, columns=columns):
+        ids = batch.column("image_id").to_pylist()
+        subsets = batch.column("subset").to_pylist()
+        widths = batch.column("width").to_pylist()
+        heights = batch.column("height").to_pylist()
+        images = batch.column("image").field("bytes").to_pylist()
+        shas = batch.column("image_sha256").to_pylist()
+        dets = batch.column("detections").to_pylist()
+        for k, image_id in enumerate(ids):
+            i += 1
+            rec = f"row {i} ({image_id})"
+            if image_id in sizes:
+                problems.append(Problem(str(path), rec, "duplicate image id"))
+                continue
+            sizes[image_id] = (widths[k], heights[k])
+            msg = _check_image(images[k], widths[k], heights[k])
+            if msg:
+                problems.append(Problem(str(path), rec, msg))
+                continue
+            sha = hashlib.sha256(images[k]).hexdigest()
+            if sha != shas[k]:
+                problems.append(
+                    Problem(str(path), rec, "image_sha256 does not match the image bytes")
+                )
+            (train_hashes if "train" in subsets[k] else test_hashes).setdefault(sha, image_id)
+            boxes = np.array(dets[k]["boxes"], np.float64).reshape(-1, 4)
+            if not np.isfinite(boxes).all():
+                problems.append(Problem(str(path), rec, "a detection box is not finite"))
     return problems
 
 
 def _check_instructions(
     path: Path, config: str, kind: str, sizes: dict[str, tuple[int, int]]
 ) -> list[Problem]:
-    problems: list[Problem] = []
+    """Every row of an instruction shard, a batch at a time (memory: a batch, not the shard)."""
+    from collections import Counter
+
+    import pyarrow as pa
+
     fname = str(path)
-    table = pq.read_table(path)
-    instr = hf.instructions_from_arrow(table)
+    shard = pq.ParquetFile(path)
+    step = hf.IMAGE_ROW_GROUP if kind == "test" else hf.TEXT_ROW_GROUP
+    uid_counts: Counter[str] = Counter()
+    problems: list[Problem] = []
+    checked: dict[str, str | None] = {}  # test images by content: each is decoded once
+    offset = 0
+    for batch in shard.iter_batches(step):
+        table = pa.Table.from_batches([batch])
+        instr = hf.instructions_from_arrow(table)
+        uid_counts.update(instr.uid.astype(str).tolist())
+        problems += _check_rows(fname, instr, table, kind, sizes, offset, checked)
+        offset += len(instr)
+    duplicates = [
+        Problem(fname, f"uid {u}", f"unique id appears {c} times")
+        for u, c in sorted(uid_counts.items())
+        if c > 1
+    ]
+    return duplicates + problems
+
+
+def _check_rows(
+    fname: str,
+    instr,
+    table,
+    kind: str,
+    sizes: dict[str, tuple[int, int]],
+    offset: int,
+    checked: dict[str, str | None],
+) -> list[Problem]:
+    problems: list[Problem] = []
     uids = instr.uid
-    uniq, counts = np.unique(uids.astype(str), return_counts=True)
-    for u, c in zip(uniq[counts > 1], counts[counts > 1]):
-        problems.append(Problem(fname, f"uid {u}", f"unique id appears {c} times"))
-    empty = np.flatnonzero([not str(t).strip() for t in instr.text])
-    for i in empty:
-        problems.append(Problem(fname, f"row {i} (uid {uids[i]})", "instruction is empty"))
+
+    def at(i: int) -> str:
+        return f"row {offset + i} (uid {uids[i]})"
+
+    for i in np.flatnonzero([not str(t).strip() for t in instr.text]):
+        problems.append(Problem(fname, at(i), "instruction is empty"))
     if kind == "test":
         w = np.asarray(table.column("width").to_numpy(), np.float64)
         h = np.asarray(table.column("height").to_numpy(), np.float64)
         images = table.column("image").combine_chunks().field("bytes").to_pylist()
-        checked: dict[str, str | None] = {}
         for i, data in enumerate(images):
             key = hashlib.sha256(data or b"").hexdigest() + f":{w[i]}x{h[i]}"
             if key not in checked:
                 checked[key] = _check_image(data, int(w[i]), int(h[i]))
             if checked[key]:
-                problems.append(Problem(fname, f"row {i} (uid {uids[i]})", checked[key]))  # type: ignore[arg-type]
+                problems.append(Problem(fname, at(i), checked[key]))  # type: ignore[arg-type]
     else:
         known = np.array([image_id in sizes for image_id in instr.image_id])
         for i in np.flatnonzero(~known):
             problems.append(
-                Problem(
-                    fname,
-                    f"row {i} (uid {uids[i]})",
-                    f"image id {instr.image_id[i]} is not in the scenes config",
-                )
+                Problem(fname, at(i), f"image id {instr.image_id[i]} is not in the scenes config")
             )
         wh = np.array([sizes.get(k, (np.inf, np.inf)) for k in instr.image_id], np.float64).reshape(
             -1, 2
         )
         w, h = wh[:, 0], wh[:, 1]
     for i, msg in box_problems(instr.box, w, h):
-        problems.append(Problem(fname, f"row {i} (uid {uids[i]})", msg))
+        problems.append(Problem(fname, at(i), msg))
     ref_ok = ~np.isnan(instr.reference_box).any(1)
     for i, msg in box_problems(instr.reference_box[ref_ok], w[ref_ok], h[ref_ok]):
-        j = int(np.flatnonzero(ref_ok)[i])
-        problems.append(Problem(fname, f"row {j} (uid {uids[j]})", f"reference {msg}"))
+        problems.append(Problem(fname, at(int(np.flatnonzero(ref_ok)[i])), f"reference {msg}"))
     return problems

@@ -331,10 +331,60 @@ def scene_arrow(scenes: list[Scene]) -> pa.Table:
     return pa.Table.from_pydict(cols, schema=schema)
 
 
+IMAGE_ROW_GROUP = 100  # rows a row group where rows hold images (as `datasets` writes them)
+TEXT_ROW_GROUP = 50_000
+
+
+class ShardWriter:
+    """One parquet shard written a row group at a time as rows arrive, so memory is bounded by a
+    row group, not by the shard; the same rows give the same bytes however they are chunked."""
+
+    def __init__(self, path: Path, schema: pa.Schema, row_group: int | None = None) -> None:
+        self.path = Path(path)
+        self.schema = schema
+        self.row_group = row_group or (
+            IMAGE_ROW_GROUP if "image" in schema.names else TEXT_ROW_GROUP
+        )
+        self.rows = 0
+        self._pending: list[pa.Table] = []
+        self._pending_rows = 0
+        self._writer: pq.ParquetWriter | None = None
+
+    def write(self, table: pa.Table) -> None:
+        self._pending.append(table)
+        self._pending_rows += table.num_rows
+        while self._pending_rows >= self.row_group:
+            self._flush(self.row_group)
+
+    def _open(self) -> pq.ParquetWriter:
+        if self._writer is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = pq.ParquetWriter(
+                self.path, self.schema, compression="zstd", write_statistics=False
+            )
+        return self._writer
+
+    def _flush(self, n: int) -> None:
+        pending = pa.concat_tables(self._pending)
+        rest = pending.slice(n)
+        self._open().write_table(pending.slice(0, n).combine_chunks(), row_group_size=n)
+        self._pending = [rest] if rest.num_rows else []
+        self._pending_rows = rest.num_rows
+        self.rows += n
+
+    def close(self) -> int:
+        """Write what is left; return the shard's row count."""
+        if self._pending_rows:
+            self._flush(self._pending_rows)
+        self._open().close()
+        return self.rows
+
+
 def write_parquet(table: pa.Table, path: Path) -> None:
     """Write one shard; the same table gives the same bytes."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(table, path, compression="zstd", row_group_size=50_000, write_statistics=False)
+    writer = ShardWriter(path, table.schema)
+    writer.write(table)
+    writer.close()
 
 
 def fingerprint(files: dict[str, dict]) -> str:

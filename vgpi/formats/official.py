@@ -358,7 +358,7 @@ def read_detections(
         try:
             if not isinstance(dets, list):
                 raise TypeError(f"expected a list of detections, got {type(dets).__name__}")
-            out[key] = _parse_detections(dets, attribute_vocab)
+            out[key] = parse_detections(dets, attribute_vocab)
         except (ValueError, TypeError, IndexError, KeyError, OverflowError, RecursionError) as exc:
             msg = str(exc) if type(exc) in (ValueError, TypeError) else type(exc).__name__
             raise_or_collect(
@@ -389,7 +389,8 @@ def _image_problem(exc: BaseException) -> str:
     return "not a decodable PNG or JPEG"
 
 
-def _parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detections:
+def parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detections:
+    """One image's official detection rows (with attribute scores: the attribute variant)."""
     if not dets:
         return Detections.empty()
     if not all(isinstance(d, (list, tuple)) and len(d) >= 2 for d in dets):

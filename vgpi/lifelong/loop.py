@@ -41,6 +41,8 @@ class LoopConfig:
     pair_bias: bool = False  # GET / SET attend among proposals with a pairwise-geometry bias
     at_arrival: bool = False  # make each scene's instructions when it arrives (any generator)
     model: str | None = None  # fine-tune this model (e.g. hf:FOLDER) instead of a new GET; no SET
+    detector: str | None = None  # hf:FOLDER: detect each scene as it arrives (stored ones unused)
+    device: str = "cpu"  # the detector's device
 
 
 def ambiguous_rows(table) -> np.ndarray:
@@ -105,6 +107,33 @@ def generate_at_arrival(generator, scene, drop_ambiguous: bool = False):
     return replace(rows, uid=uid)
 
 
+def arrival_detector(config: LoopConfig):
+    """The open-vocabulary detector `vgpi detect` runs, prompted with the generator's class list."""
+    from vgpi.commands.detect import GroundingDinoDetector
+    from vgpi.generators.preprocess import load_class_list
+
+    if not (config.detector or "").startswith("hf:"):
+        raise VgpiError(
+            f"--detector {config.detector}: give hf:<folder or hub id> (Grounding DINO)"
+        )
+    return GroundingDinoDetector(config.detector[3:], sorted(load_class_list()), config.device)
+
+
+def detect_at_arrival(detector, scene):
+    """The arriving scene with the detector's proposals and their colours (as `vgpi detect` writes
+    them, the official score and count rule), in place of any stored detections."""
+    from dataclasses import replace
+
+    from vgpi.colour import COLOURS
+    from vgpi.commands.detect import detect_one
+    from vgpi.formats.official import parse_detections
+
+    rows, attr_rows = detect_one(scene.image_id, scene.read_image_bytes(), detector, list(COLOURS))
+    attrs = parse_detections(attr_rows, list(COLOURS))
+    dets = parse_detections(rows, None).with_attributes_from(attrs)
+    return replace(scene, detections=dets, attribute_detections=attrs)
+
+
 @dataclass
 class StepRecord:
     step: int
@@ -149,7 +178,8 @@ def run_loop(
     arriving = hf.scene_ids(data, f"{config.env}-train")
     scenes = hf.read_scenes(data, with_depth=False, image_ids=set(arriving))
     generator = None
-    if len(table) == 0 or config.at_arrival:
+    detector = arrival_detector(config) if config.detector else None
+    if len(table) == 0 or config.at_arrival or detector is not None:
         generator = _arrival_generator(config, data, config_name)
         table = table.select(np.zeros(len(table), bool))
         vocabulary = arrival_vocabulary()
@@ -199,9 +229,16 @@ def run_loop(
     records: list[StepRecord] = []
     eval_splits = list(config.eval_splits or TEST_SPLITS[config.env])
     bar = tqdm(
-        total=len(order), desc=f"{config.method} {config.env}", unit="image", disable=not progress
+        total=steps[-1] if steps else 0,
+        desc=f"{config.method} {config.env}",
+        unit="image",
+        disable=not progress,
     )
     for t, image_id in enumerate(order, start=1):
+        if t > steps[-1]:  # nothing is trained after the last step
+            break
+        if detector is not None:  # the robot's image only: detect it now
+            scenes[image_id] = detect_at_arrival(detector, scenes[image_id])
         if generator is not None:  # the scene's instructions are made as it arrives
             arrived = generate_at_arrival(generator, scenes[image_id], config.drop_ambiguous)
         else:

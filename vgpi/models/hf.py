@@ -9,8 +9,11 @@ cards document: Grounding DINO and MM-Grounding-DINO (lower-case text ending in 
 OWL-ViT (the instruction as the one text query; OWLv2 pads images to a square, so its boxes are
 scaled to the padded size, then clipped); Kosmos-2 (`Kosmos2ForConditionalGeneration`: the
 prompt `<grounding><phrase> {instruction}</phrase>`, greedy generation of the location tokens,
-`post_process_generation`'s first entity box, normalised to the image as the model card scales it). With `snap`, the answer moves to the detector proposal
-that overlaps it most, as GET chooses among proposals.
+`post_process_generation`'s first entity box, normalised to the image as the model card scales it);
+Florence-2 (`Florence2ForConditionalGeneration`, native in transformers 5: the phrase-grounding
+task token `<CAPTION_TO_PHRASE_GROUNDING>` before the instruction, beam search with 3 beams as the
+model card runs it, `post_process_generation`'s first box of the phrase, in pixels). With `snap`,
+the answer moves to the detector proposal that overlaps it most, as GET chooses among proposals.
 """
 
 from __future__ import annotations
@@ -32,8 +35,9 @@ ADAPTERS = {
     "owlv2": "owl",
     "owlvit": "owl",
     "kosmos-2": "kosmos-2",
+    "florence2": "florence-2",
 }
-KNOWN_ELSEWHERE = ("florence2",)  # the next adapter to write
+FLORENCE2_TASK = "<CAPTION_TO_PHRASE_GROUNDING>"
 
 
 def grounding_dino_text(text: str) -> str:
@@ -52,6 +56,16 @@ def best_box(boxes: np.ndarray, scores: np.ndarray, width: int, height: int) -> 
     b[[0, 2]] = np.clip(b[[0, 2]], 0, width)
     b[[1, 3]] = np.clip(b[[1, 3]], 0, height)
     return b
+
+
+def florence2_box(processor, decoded: str, width: int, height: int) -> np.ndarray:
+    """The first box Florence-2's phrase grounding names in its generated text (pixels, by the
+    processor's own post-processing), the whole image when it names none."""
+    parsed = processor.post_process_generation(
+        decoded, task=FLORENCE2_TASK, image_size=(width, height)
+    )[FLORENCE2_TASK]
+    boxes = np.asarray(parsed["bboxes"], np.float64).reshape(-1, 4)
+    return best_box(boxes[:1], np.ones(min(len(boxes), 1)), width, height)
 
 
 def snap_to_proposal(box: np.ndarray, proposals: np.ndarray) -> np.ndarray:
@@ -114,9 +128,8 @@ class HFGrounder:
             ) from None
         kind = ADAPTERS.get(config.model_type)
         if kind is None:
-            soon = " (an adapter is planned)" if config.model_type in KNOWN_ELSEWHERE else ""
             raise VgpiError(
-                f"hf:{spec}: model_type {config.model_type!r} has no adapter{soon}; "
+                f"hf:{spec}: model_type {config.model_type!r} has no adapter; "
                 f"supported: {', '.join(sorted(ADAPTERS))}"
             )
         from transformers import AutoModelForZeroShotObjectDetection, AutoProcessor
@@ -124,6 +137,8 @@ class HFGrounder:
         self.processor = AutoProcessor.from_pretrained(spec, local_files_only=local)
         if kind == "kosmos-2":
             from transformers import Kosmos2ForConditionalGeneration as Model
+        elif kind == "florence-2":
+            from transformers import Florence2ForConditionalGeneration as Model
         else:
             Model = AutoModelForZeroShotObjectDetection
         self.model = Model.from_pretrained(spec, local_files_only=local).eval()
@@ -208,6 +223,24 @@ class HFGrounder:
             scene.height,
         )
 
+    def _florence2(self, image, text: str, scene: Scene) -> np.ndarray:
+        """Florence-2's phrase-grounding box (pixels), the whole image when it names none."""
+        import torch
+
+        inputs = self.processor(
+            text=FLORENCE2_TASK + " ".join(text.split()), images=image, return_tensors="pt"
+        )
+        with torch.no_grad():
+            ids = self.model.generate(
+                input_ids=inputs["input_ids"].to(self.device),
+                pixel_values=inputs["pixel_values"].to(self.device, self.model.dtype),
+                max_new_tokens=64,  # the phrase and a few boxes of four location tokens
+                num_beams=3,
+                do_sample=False,
+            )
+        decoded = self.processor.batch_decode(ids, skip_special_tokens=False)[0]
+        return florence2_box(self.processor, decoded, scene.width, scene.height)
+
     def predict(self, scene: Scene, texts: list[str]) -> np.ndarray:
         from PIL import Image
 
@@ -215,8 +248,9 @@ class HFGrounder:
             image = im.convert("RGB")
         out = np.zeros((len(texts), 4), np.float64)
         for k, text in enumerate(texts):
-            if self.kind == "kosmos-2":
-                box = self._kosmos2(image, text, scene)
+            if self.kind in ("kosmos-2", "florence-2"):
+                answer = self._kosmos2 if self.kind == "kosmos-2" else self._florence2
+                box = answer(image, text, scene)
                 out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
                 continue
             if self.kind == "owl":

@@ -12,23 +12,31 @@ SIM_VERSION = "1.1.0"  # 1.1: place destinations by the judges' rule, the paper'
 
 
 def sim_inputs(
-    seed: int = 0, scale: float = 1.0, workers: int | None = None, engine=None
+    seed: int = 0, scale: float = 1.0, workers: int | None = None, engine=None, sink=None
 ) -> BuildInputs:
-    """Every VGPI-Sim scene and annotator instruction, ready for the shared writer."""
+    """Every VGPI-Sim scene and annotator instruction, ready for the shared writer.
+
+    `sink(scene, row)`: where each scene's row goes as it is made (`build.SceneShards.add`);
+    splits are made environment by environment, each scene in image-id order."""
     from vgpi.sim.dataset import ANNOTATOR_VERSION, SPLITS, build_split_scenes, scaled
 
     workers = workers if workers is not None else min(2, os.cpu_count() or 1)
+    extra = {} if sink is None else {"sink": sink}
     scenes = []
-    configs: dict[str, InstructionTable] = {}
-    val: list[InstructionTable] = []
-    for spec in SPLITS:
-        split_scenes, table = build_split_scenes(scaled(spec, scale), seed, workers, engine)
+    tables: dict[str, InstructionTable] = {}
+    for spec in sorted(SPLITS, key=lambda s: (s.env, s.subset)):
+        split_scenes, tables[spec.name] = build_split_scenes(
+            scaled(spec, scale), seed, workers, engine, **extra
+        )
         scenes += split_scenes
-        if spec.name.startswith("val"):
-            val.append(table)
-        elif spec.instructions:
-            configs[spec.name] = table
-    configs["val"] = InstructionTable.concat(val)
+    configs: dict[str, InstructionTable] = {
+        spec.name: tables[spec.name]
+        for spec in SPLITS
+        if spec.instructions and not spec.name.startswith("val")
+    }
+    configs["val"] = InstructionTable.concat(
+        [tables[spec.name] for spec in SPLITS if spec.name.startswith("val")]
+    )
     scenes = sorted(scenes, key=lambda s: s.image_id)
     train, versions = generated_train_configs(scenes)
     configs.update(train)
@@ -55,4 +63,8 @@ def build_sim(
     """`vgpi build` with no source: render, detect, annotate, write and validate VGPI-Sim
     (`engine`: where the scenes are rendered, `vgpi.engine.Engine`; local processes by default)."""
     target = Path(out) if out is not None else default_home() / f"vgpi-sim-{version}"
-    return write_dataset(sim_inputs(seed, scale, engine=engine), target, version, overwrite)
+
+    def render_into(shards) -> BuildInputs:
+        return sim_inputs(seed, scale, engine=engine, sink=shards.add)
+
+    return write_dataset(render_into, target, version, overwrite)

@@ -90,6 +90,7 @@ def _png(rgb: np.ndarray) -> bytes:
 class SimScene:
     scene: Scene
     instructions: list[dict]
+    row: object = None  # the scene's `scenes` row (a pyarrow table), encoded where it was made
 
 
 def make_scene(split: SplitSpec, index: int, seed: int, n_instructions: int) -> SimScene:
@@ -282,7 +283,23 @@ def _quiet_worker() -> None:
 
 
 def _job(args: tuple[SplitSpec, int, int, int]) -> SimScene:
-    return make_scene(*args)
+    """One scene, its row encoded in the worker (PNG depth and instance map): the pixels travel
+    to the writer once, compressed, and are not kept in the scene."""
+    from dataclasses import replace
+
+    from vgpi.formats import hf
+
+    made = make_scene(*args)
+    row = hf.scene_arrow([made.scene])
+    light = replace(made.scene, image=None, depth=None, instance_map=None)
+    return SimScene(light, made.instructions, row)
+
+
+def _as_read(scene: Scene, row) -> Scene:
+    """The scene as a reader of the built folder sees it (the default when nothing writes rows)."""
+    from vgpi.formats import hf
+
+    return hf.scenes_from_arrow(row)[0]
 
 
 def _allocate(results: list[SimScene], quota: list[int], unit: int) -> list[SimScene]:
@@ -301,12 +318,14 @@ def _allocate(results: list[SimScene], quota: list[int], unit: int) -> list[SimS
 
 
 def build_split_scenes(
-    spec: SplitSpec, seed: int, workers: int = 2, engine=None
+    spec: SplitSpec, seed: int, workers: int = 2, engine=None, sink=_as_read
 ) -> tuple[list[Scene], InstructionTable]:
     """All scenes of one split and their annotator instructions (none for train splits).
 
+    `sink(scene, row)` takes each scene as it is made, in order, with its encoded `scenes` row
+    (`build.SceneShards.add` writes it) and returns the scene to keep.
     Each scene is seeded by (seed, split, index): the same bytes on any engine and worker count."""
-    from vgpi.engine import Engine, map_ordered
+    from vgpi.engine import Engine, imap_ordered
 
     per_image = _spread(spec.instructions, spec.images) if spec.instructions else [0] * spec.images
     # ask each scene for two spare instructions, so a scene that cannot fill its quota is made up for
@@ -314,9 +333,17 @@ def build_split_scenes(
         (spec, i, seed, per_image[i] + 2 if spec.instructions else 0) for i in range(spec.images)
     ]
     engine = engine or Engine("local", workers)
-    results = map_ordered(
-        _job, jobs, engine, desc=spec.name, unit="scene", initializer=_quiet_worker
-    )
+    from vgpi.formats import hf
+
+    # the workers encode rows with the `datasets` schema: import it before they fork (importing it
+    # in a forked child of a parent with threads, e.g. a driver that runs Ray, can crash)
+    hf.features("scenes")
+    results = [
+        SimScene(sink(r.scene, r.row), r.instructions)
+        for r in imap_ordered(
+            _job, jobs, engine, desc=spec.name, unit="scene", initializer=_quiet_worker
+        )
+    ]
     scenes = [r.scene for r in results]
     results = _allocate(results, per_image, 2 if spec.place else 1)
     cols: dict[str, list] = {
