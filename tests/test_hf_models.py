@@ -221,3 +221,20 @@ def test_the_loop_detects_scenes_with_images_only_at_arrival(
     assert (out / "eval_step2" / "results.json").is_file()
     with pytest.raises(Exception, match="--detector"):
         arrival_detector(replace(cfg, detector="owl"))
+
+
+def test_grounding_dino_answers_a_batch_of_prompts_as_it_answers_each(
+    tiny_gdino: Path, sim_built: Path
+) -> None:
+    """Several instructions of an image in one forward pass (padded prompts) give each one's
+    own answer: batching is for speed only."""
+    from vgpi.formats import hf
+    from vgpi.models.hf import HFGrounder
+
+    model = HFGrounder(str(tiny_gdino))
+    scene = next(iter(hf.read_scenes(sim_built, with_depth=False).values()))
+    texts = ["the red cup", "pick up the second ball from the left", "bowl", "the green block"]
+    batched = model.predict(scene, texts)
+    model.batch_size = 1
+    single = model.predict(scene, texts)
+    assert np.allclose(batched, single, atol=1e-3), np.abs(batched - single).max()

@@ -18,6 +18,7 @@ from vgpi.lifelong.loop import DEFAULT_STEPS, LoopConfig, run_loop
 
 BASELINES = ("random-proposal", "largest-box", "lexical")
 METHODS = ("pseudoq", "gvcci", "gvcci+")  # gvcci+: beyond the paper, made at arrival
+QUICK_METHODS = ("pseudoq", "gvcci")  # the paper's comparison; gvcci+ only in the full study
 ENVS = ("env1", "env2")
 
 
@@ -26,19 +27,22 @@ def loop_settings(quick: bool, seed: int, text_encoder: str = "minilm") -> LoopC
     540, GVCCI, ENV1): 96 GET instructions per image and epoch (96: 37.4, 160: 33.9) and the frozen
     MiniLM text encoder (42.0 against 37.4 for the own word vocabulary)."""
     base = LoopConfig(seed=seed, steps=DEFAULT_STEPS, text_encoder=text_encoder)
-    if quick:
+    if quick:  # a quarter of the full study's instructions an epoch (16 breaks Test-E's shape)
         return replace(base, per_image=24, place_per_image=8)
     return replace(base, per_image=96, place_per_image=48)
 
 
-def table3_config(seed: int, log=print):
+def table3_config(seed: int, log=print, quick: bool = False):
     """Table III's replay: noisy depth, and the grasp in MuJoCo when it is installed (`vgpi[physics]`,
-    part of `make setup`), otherwise the geometric check with a one-line notice."""
+    part of `make setup`), otherwise the geometric check with a one-line notice; `--quick` uses
+    the geometric check (a minute less)."""
     from vgpi.robot_eval.physics import mujoco_available
     from vgpi.robot_eval.replay import ReplayConfig
 
-    engine = "mujoco" if mujoco_available() else "geometric"
-    if engine == "geometric":
+    engine = "mujoco" if mujoco_available() and not quick else "geometric"
+    if quick:
+        log("quick: Table III with the geometric grasp check (the full study runs MuJoCo)")
+    elif engine == "geometric":
         log(
             "mujoco is not installed (pip install 'vgpi[physics]'): Table III uses the geometric check"
         )
@@ -131,9 +135,10 @@ def reproduce(
         result_files.append(where / "results.json")
     log(f"zero-shot baselines scored ({time.perf_counter() - t0:.0f} s)")
     settings = loop_settings(quick, seed, text_encoder)
+    methods = QUICK_METHODS if quick else METHODS
     finals = {}
     for env in ENVS:
-        for method in METHODS:
+        for method in methods:
             cfg = replace(settings, env=env, method=method)
             records, get, set_ = run_loop(data, out / f"{method}-{env}", cfg)
             result_files += [Path(r.results) for r in records if r.results]
@@ -204,13 +209,13 @@ def reproduce(
     from vgpi.eval.tables import online_table, place_k_table
 
     pairs = []
-    for method in METHODS:
+    for method in methods:
         run = out / f"{method}-env2"
         last = max(r.step for r in finals[(method, "env2")][2])
         get_pt, set_pt = str(run / f"get_step{last}.pt"), str(run / f"set_step{last}.pt")
         pairs += [(get_pt, "rule"), (get_pt, set_pt)]
     pairs += [(spec, "rule") for spec in backbones]
-    replayed = run_replay(pairs, data, "test-e", out / "replay", table3_config(seed, log))
+    replayed = run_replay(pairs, data, "test-e", out / "replay", table3_config(seed, log, quick))
     written["table3_md"] = str(
         _write(out / "tables" / "table3.md", online_table(replayed["rows"], "markdown"))
     )

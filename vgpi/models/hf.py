@@ -161,10 +161,23 @@ class HFGrounder:
 
     def grounding_dino(self, image, prompt: str) -> dict:
         """Grounding DINO's post-processed output for one image and prompt (boxes in pixels)."""
+        return self.grounding_dino_batch(image, [prompt])[0]
+
+    batch_size: int = 8  # prompts of one image answered in one forward pass
+
+    def grounding_dino_batch(self, image, prompts: list[str]) -> list[dict]:
+        """Grounding DINO's outputs for several prompts on one image, one forward pass: the image
+        is preprocessed once, the prompts tokenised together (a list handed to the processor
+        would be read as one prompt's candidate labels)."""
         import torch
 
-        inputs = self.processor(images=image, text=prompt, return_tensors="pt")
-        inputs = {n: v.to(self.device) if hasattr(v, "to") else v for n, v in inputs.items()}
+        pixels = self.processor.image_processor(images=image, return_tensors="pt")
+        text = self.processor.tokenizer(prompts, padding=True, return_tensors="pt")
+        n = len(prompts)
+        inputs = {
+            **{k: v.to(self.device) for k, v in text.items()},
+            **{k: v.to(self.device).expand(n, *v.shape[1:]) for k, v in pixels.items()},
+        }
         with torch.no_grad():
             raw = self.model(**inputs)
         return self.processor.post_process_grounded_object_detection(
@@ -172,8 +185,8 @@ class HFGrounder:
             inputs["input_ids"],
             threshold=0.0,
             text_threshold=0.0,
-            target_sizes=[(image.height, image.width)],
-        )[0]
+            target_sizes=[(image.height, image.width)] * n,
+        )
 
     def _owl(self, image, text: str, scene: Scene) -> dict:
         """OWLv2 / OWL-ViT with the instruction as the one text query."""
@@ -247,16 +260,25 @@ class HFGrounder:
         with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
             image = im.convert("RGB")
         out = np.zeros((len(texts), 4), np.float64)
+        if self.kind == "grounding-dino":
+            for start in range(0, len(texts), self.batch_size):
+                prompts = [grounding_dino_text(t) for t in texts[start : start + self.batch_size]]
+                for k, res in enumerate(self.grounding_dino_batch(image, prompts), start):
+                    box = best_box(
+                        res["boxes"].cpu().numpy(),
+                        res["scores"].cpu().numpy(),
+                        scene.width,
+                        scene.height,
+                    )
+                    out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
+            return out
         for k, text in enumerate(texts):
             if self.kind in ("kosmos-2", "florence-2"):
                 answer = self._kosmos2 if self.kind == "kosmos-2" else self._florence2
                 box = answer(image, text, scene)
                 out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
                 continue
-            if self.kind == "owl":
-                res = self._owl(image, text, scene)
-            else:
-                res = self.grounding_dino(image, grounding_dino_text(text))
+            res = self._owl(image, text, scene)
             box = best_box(
                 res["boxes"].cpu().numpy(), res["scores"].cpu().numpy(), scene.width, scene.height
             )
