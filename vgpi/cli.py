@@ -877,8 +877,13 @@ def print_problems(lines: list[str], problems_file: Path | None = None) -> None:
         print(f"... and {len(lines) - SHOWN_PROBLEMS} more ({where})", file=sys.stderr)
 
 
+_STOP_SIGNALLED = False
+
+
 def _terminate(signum: int, frame: object) -> None:
     """SIGTERM ends vgpi as Ctrl-C does: temporaries are removed on the way out."""
+    global _STOP_SIGNALLED
+    _STOP_SIGNALLED = True
     raise KeyboardInterrupt
 
 
@@ -920,6 +925,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except Exception:
+        # the stop reached an extension module mid-import (open3d turns it into ImportError)
+        if _STOP_SIGNALLED:
+            return 130
+        raise
 
 
 if __name__ == "__main__":
