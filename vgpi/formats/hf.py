@@ -166,6 +166,16 @@ def str_array(values) -> pa.Array:
     ).cast(pa.string())
 
 
+def repeated_str(value: str, n: int) -> pa.Array:
+    """`value` n times as a string array, from buffers: a Python string handed to an Arrow
+    compute function becomes a scalar, and making a scalar imports pandas (0.2 s)."""
+    data = value.encode("utf-8")
+    offsets = np.arange(n + 1, dtype=np.int32) * len(data)
+    return pa.Array.from_buffers(
+        pa.string(), n, [None, pa.py_buffer(offsets), pa.py_buffer(data * n)]
+    )
+
+
 def _box_array(boxes: np.ndarray) -> pa.Array:
     """Boxes as a fixed-size list column; a row without a box is four NaNs, never null, so that
     `ds.with_format("torch")` batches with the default collate."""
@@ -179,7 +189,10 @@ def uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
         import pyarrow.compute as pc
 
         text = pc.cast(_np_array(uid.astype(np.int64), pa.int64()), pa.string())
-        return pc.binary_join_element_wise(prefix, text, "") if prefix else text
+        if not prefix:
+            return text
+        n = len(text)
+        return pc.binary_join_element_wise(repeated_str(prefix, n), text, repeated_str("", n))
     return str_array([prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist())
 
 
