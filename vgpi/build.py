@@ -158,18 +158,9 @@ def write_dataset(
         scenes_by_id = {s.image_id: s for s in inputs.scenes}
         for config, table in tqdm(inputs.configs.items(), desc="writing shards", unit="shard"):
             split = hf.split_name(config)
-            test = hf.config_kind(config) == "test"
-            kind = "test" if test else "train"
-            writer = hf.ShardWriter(
-                tmp / hf.shard_path(config, split), hf.features(kind).arrow_schema
-            )
-            step = writer.row_group  # a row group's rows at a time: memory bounded by one
-            for start in range(0, len(table), step):
-                chunk = table.select(np.arange(start, min(start + step, len(table))))
-                writer.write(hf.instruction_arrow(chunk, scenes_by_id if test else None))
-            record(config, split, writer.close())
+            rows = _write_config(tmp / hf.shard_path(config, split), config, table, scenes_by_id)
+            record(config, split, rows)
         shutil.rmtree(scene_shards.spill, ignore_errors=True)
-        table = chunk = None  # type: ignore[assignment]
         inputs = dataclasses.replace(inputs, configs={})  # written: free them before validating
         manifest = {
             "name": inputs.name,
@@ -198,6 +189,18 @@ def write_dataset(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def _write_config(
+    path: Path, config: str, table: InstructionTable, scenes: dict[str, Scene]
+) -> int:
+    """One instruction shard, a row group at a time (test configs embed their images)."""
+    test = hf.config_kind(config) == "test"
+    writer = hf.ShardWriter(path, hf.features("test" if test else "train").arrow_schema)
+    for start in range(0, len(table), writer.row_group):
+        chunk = table.select(np.arange(start, min(start + writer.row_group, len(table))))
+        writer.write(hf.instruction_arrow(chunk, scenes if test else None))
+    return writer.close()
 
 
 def _from_temporary(problem: Problem, tmp: Path, out: Path, inputs: BuildInputs) -> Problem:

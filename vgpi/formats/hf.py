@@ -176,6 +176,15 @@ def repeated_str(value: str, n: int) -> pa.Array:
     )
 
 
+def join_str(*parts: str | pa.Array) -> pa.Array:
+    """Element-wise concatenation of string arrays; a text part repeats on every row."""
+    import pyarrow.compute as pc
+
+    n = next(len(p) for p in parts if not isinstance(p, str))
+    arrays = [repeated_str(p, n) if isinstance(p, str) else p for p in parts]
+    return pc.binary_join_element_wise(*arrays, repeated_str("", n))
+
+
 def _box_array(boxes: np.ndarray) -> pa.Array:
     """Boxes as a fixed-size list column; a row without a box is four NaNs, never null, so that
     `ds.with_format("torch")` batches with the default collate."""
@@ -189,10 +198,7 @@ def uid_array(uid: np.ndarray, prefix: str) -> pa.Array:
         import pyarrow.compute as pc
 
         text = pc.cast(_np_array(uid.astype(np.int64), pa.int64()), pa.string())
-        if not prefix:
-            return text
-        n = len(text)
-        return pc.binary_join_element_wise(repeated_str(prefix, n), text, repeated_str("", n))
+        return join_str(prefix, text) if prefix else text
     return str_array([prefix + str(u) for u in uid.tolist()] if prefix else uid.tolist())
 
 

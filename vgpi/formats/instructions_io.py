@@ -80,17 +80,12 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    from vgpi.formats.hf import _np_array, repeated_str, str_array, uid_array
+    from vgpi.formats.hf import _np_array, join_str, repeated_str, str_array, uid_array
 
     def quoted(values) -> pa.Array:
         encoded = str_array(values).dictionary_encode()
         words = str_array([encode_basestring(v) for v in encoded.dictionary.to_pylist()])
         return pc.take(words, encoded.indices)
-
-    def join(*parts) -> pa.Array:  # element-wise concatenation; text parts repeat on every row
-        m = next(len(p) for p in parts if not isinstance(p, str))
-        arrays = [repeated_str(p, m) if isinstance(p, str) else p for p in parts]
-        return pc.binary_join_element_wise(*arrays, repeated_str("", m))
 
     def numbers(boxes: np.ndarray) -> pa.Array:
         rows = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
@@ -99,7 +94,7 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
         flat = pc.cast(_np_array(values, pa.float64()), pa.string())
         corner = [_np_array(np.arange(k, len(values), 4), pa.int64()) for k in range(4)]
         parts = [pc.take(flat, c) for c in corner]  # x1, y1, x2, y2 of every distinct box
-        text = join("[", parts[0], ", ", parts[1], ", ", parts[2], ", ", parts[3], "]")
+        text = join_str("[", parts[0], ", ", parts[1], ", ", parts[2], ", ", parts[3], "]")
         return pc.take(text, _np_array(inverse.reshape(-1), pa.int64()))
 
     n = len(table)
@@ -112,7 +107,7 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
     )
     if table.uid.dtype.kind in "iu":  # digits after a prefix: quote the prefix once
         digits = uid_array(table.uid, "")
-        uid_text = join(encode_basestring(uid_prefix)[:-1], digits, '"')
+        uid_text = join_str(encode_basestring(uid_prefix)[:-1], digits, '"')
     else:
         uid_text = quoted([f"{uid_prefix}{u}" for u in table.uid.tolist()])
     pieces = [
@@ -128,7 +123,7 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
         ', "template": ', quoted(table.template.tolist()),
         "}\n",
     ]  # fmt: skip
-    lines = join(*pieces) if n else repeated_str("", 0)
+    lines = join_str(*pieces) if n else repeated_str("", 0)
     with open(path, "wb") as f:
         for k in range(0, n, 100_000):
             chunk = lines[k : k + 100_000]

@@ -259,31 +259,26 @@ class HFGrounder:
 
         with Image.open(io.BytesIO(scene.read_image_bytes())) as im:
             image = im.convert("RGB")
-        out = np.zeros((len(texts), 4), np.float64)
-        if self.kind == "grounding-dino":
-            for start in range(0, len(texts), self.batch_size):
-                prompts = [grounding_dino_text(t) for t in texts[start : start + self.batch_size]]
-                for k, res in enumerate(self.grounding_dino_batch(image, prompts), start):
-                    box = best_box(
-                        res["boxes"].cpu().numpy(),
-                        res["scores"].cpu().numpy(),
-                        scene.width,
-                        scene.height,
-                    )
-                    out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
-            return out
-        for k, text in enumerate(texts):
-            if self.kind in ("kosmos-2", "florence-2"):
-                answer = self._kosmos2 if self.kind == "kosmos-2" else self._florence2
-                box = answer(image, text, scene)
-                out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
-                continue
-            res = self._owl(image, text, scene)
-            box = best_box(
-                res["boxes"].cpu().numpy(), res["scores"].cpu().numpy(), scene.width, scene.height
-            )
-            out[k] = snap_to_proposal(box, scene.detections.boxes) if self.snap else box
+        boxes = [self._answer(image, texts[k : k + self.batch_size], scene)
+                 for k in range(0, len(texts), self.batch_size)]  # fmt: skip
+        out = np.asarray([b for part in boxes for b in part], np.float64).reshape(-1, 4)
+        if self.snap:
+            out = np.array([snap_to_proposal(b, scene.detections.boxes) for b in out])
         return out
+
+    def _answer(self, image, texts: list[str], scene: Scene) -> list[np.ndarray]:
+        """One box per instruction (pixels): Grounding DINO answers the batch in one pass."""
+        if self.kind == "grounding-dino":
+            found = self.grounding_dino_batch(image, [grounding_dino_text(t) for t in texts])
+        elif self.kind == "owl":
+            found = [self._owl(image, t, scene) for t in texts]
+        else:
+            answer = self._kosmos2 if self.kind == "kosmos-2" else self._florence2
+            return [answer(image, t, scene) for t in texts]
+        return [
+            best_box(r["boxes"].cpu().numpy(), r["scores"].cpu().numpy(), scene.width, scene.height)
+            for r in found
+        ]
 
     # --- the trainable-model protocol (`vgpi.models`): Grounding DINO fine-tuned in the loop ---
     lr: float = 1e-5  # AdamW on every weight: a pretrained model's fine-tuning rate
