@@ -3,12 +3,15 @@ each documented choice, and `vgpi generate` whole-process time with an attribute
 
 The release has no attribute file; the timing run writes one the official extractor's way
 (`torch.save` of `[class, [x1, y1, x2, y2, conf], float32 scores over 400 attributes]`, seeded
-random scores over the real detections), so the cost of reading numpy rows is measured.
+random scores over the real detections), so the cost of reading numpy rows is measured. Each
+format runs 5 times; the wall times count the steal time of this VM, the CPU times do not.
 Usage: python benchmarks/generators_real.py [SHARED_REAL_DIR]
 """
 
 from __future__ import annotations
 
+import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -18,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+RUNS = 5
 REAL = Path(__file__).resolve().parents[2] / "shared" / "vgpi-real"
 
 
@@ -84,20 +88,41 @@ def main() -> None:
     attr_file = tmp / "ENV1_train_train_pseudo_split0_attr_detection_results.pth"
     torch.save(attr, attr_file)
     print()
-    print("| `vgpi generate` whole process, with the attribute file | best of 3 |")
-    print("| --- | --- |")
+    print(
+        "| `vgpi generate` whole process, with the attribute file | best wall | median wall "
+        "| best CPU (user + sys) | steal during the runs |"
+    )
+    print("| --- | --- | --- | --- | --- |")
     for suffix in ("parquet", "pth", "jsonl"):
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            subprocess.run(
-                [sys.executable, "-m", "vgpi.cli", "generate", "--detections", str(det_file),
-                 "--attributes", str(attr_file), "--attribute-vocab", str(real / "attributes_vocab.txt"),
-                 "--image-size", "372x216", "--out", str(tmp / f"out.{suffix}")],
-                check=True, capture_output=True,
-            )  # fmt: skip
-            times.append(time.perf_counter() - t0)
-        print(f"| .{suffix} | {min(times):.2f} s |")
+        cmd = [sys.executable, "-m", "vgpi.cli", "generate", "--detections", str(det_file),
+               "--attributes", str(attr_file), "--attribute-vocab", str(real / "attributes_vocab.txt"),
+               "--image-size", "372x216", "--out", str(tmp / f"out.{suffix}")]  # fmt: skip
+        walls, cpus, steal = whole_process(cmd, RUNS)
+        print(
+            f"| .{suffix} | {min(walls):.2f} s | {statistics.median(walls):.2f} s "
+            f"| {min(cpus):.2f} s | {steal:.0%} |"
+        )
+
+
+def steal_jiffies() -> tuple[int, int]:
+    """(steal, all) CPU jiffies so far: time the hypervisor gave to other machines."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    return fields[7], sum(fields)
+
+
+def whole_process(cmd: list[str], runs: int) -> tuple[list[float], list[float], float]:
+    """Wall and CPU seconds of each run, and the share of CPU time stolen while they ran."""
+    walls, cpus = [], []
+    steal0, all0 = steal_jiffies()
+    for _ in range(runs):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        walls.append(time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    steal1, all1 = steal_jiffies()
+    return walls, cpus, (steal1 - steal0) / max(1, all1 - all0)
 
 
 if __name__ == "__main__":

@@ -27,3 +27,6 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ scripts/setup.sh -n
   "$VENV/bin/python" -m pip install -q -e '.[dev,text,physics,ray]' 2> >(grep -v 'is ignored' >&2)
   touch "$stamp"
 fi
+# An editable install leaves the sources uncompiled, and where PYTHONDONTWRITEBYTECODE is set (as
+# on these machines) every command would compile ~40 modules again (~50 ms); up to date, 40 ms.
+"$VENV/bin/python" -m compileall -q vgpi generators eval robot_eval cards >/dev/null

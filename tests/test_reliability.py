@@ -140,7 +140,17 @@ def list_bomb(levels: int = 60) -> bytes:
     return _proto2(body)
 
 
+def reduce_dag(levels: int = 5, width: int = 100) -> bytes:
+    """r_k = encode((r_{k-1},) * 100) through the memo: results of calls may repeat (numpy's
+    dtype does), but this tree has 100^5 nodes in 3 KB; counted at each memo get, not at the end."""
+    body = b"c_codecs\nencode\nq\x00h\x00X\x01\x00\x00\x00a\x85Rq\x01"
+    for k in range(1, levels + 1):
+        body += b"h\x00(" + (b"h" + bytes([k])) * width + b"t\x85Rq" + bytes([k + 1])
+    return _proto2(body)
+
+
 ATTACKS = {
+    "call-result DAG": (reduce_dag(), "over 20,000,000 objects"),
     "hash bomb": (hash_bomb(), "a container is referenced twice"),
     "list bomb": (list_bomb(), "a container is referenced twice"),
     "1M-deep tuple": (_proto2(b")" + b"\x85" * 1_000_000), "nested deeper than 64 levels"),
@@ -443,7 +453,7 @@ def test_disk_errors_are_one_line_and_leave_no_temporary(
     def fail(*args: object, **kwargs: object) -> None:
         raise OSError(code, os.strerror(code), str(tmp_path / "out.parquet"))
 
-    monkeypatch.setattr(pq, "write_table", fail)
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", fail)  # a row group's write
     out = tmp_path / "out.parquet"
     assert main(["generate", "--data", str(sim_built), "--out", str(out)]) == 1
     err = _no_traceback(capsys)

@@ -176,6 +176,16 @@ def repeated_str(value: str, n: int) -> pa.Array:
     )
 
 
+def array_bytes(values: pa.Array) -> memoryview:
+    """The bytes of a string or binary array's rows end to end, a view of its Arrow buffer."""
+    _, offsets, data = values.buffers()
+    if data is None or not len(values):
+        return memoryview(b"")
+    large = pa.types.is_large_string(values.type) or pa.types.is_large_binary(values.type)
+    ends = np.frombuffer(offsets, np.int64 if large else np.int32)
+    return memoryview(data)[int(ends[values.offset]) : int(ends[values.offset + len(values)])]
+
+
 def join_str(*parts: str | pa.Array) -> pa.Array:
     """Element-wise concatenation of string arrays; a text part repeats on every row."""
     import pyarrow.compute as pc

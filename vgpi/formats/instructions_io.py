@@ -2,32 +2,48 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from vgpi.atomic import atomic_path
 from vgpi.errors import VgpiError
+from vgpi.formats.records_pickle import PLACEHOLDER, records_pickle
 from vgpi.model import InstructionTable
 
 FORMATS = (".parquet", ".jsonl", ".pth")
+_JSON_ESCAPED = r'["\\\x00-\x1f]'  # what json's encoder escapes (ensure_ascii off)
+CHUNK = 50_000  # rows made into Arrow columns at a time (a parquet row group, as a build's)
 
 
-def official_records(table: InstructionTable) -> list[list]:
-    """`[file_name, 'useless placeholder', [x1, y1, x2, y2], instruction, 'useless placeholder']`."""
+def file_names(image_ids: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """The official records' file names (`ENV1/0001` -> `0001.png`), one per image id in the
+    order of its first row, and each row's index into them (each image's one string object)."""
+    import pyarrow as pa
+
+    from vgpi.formats.hf import str_array
 
     def file_name(image_id: str) -> str:
         name = image_id.rsplit("/", 1)[-1]
         return name if name.lower().endswith((".png", ".jpg", ".jpeg")) else name + ".png"
 
-    ids, inverse = np.unique(table.image_id.astype(str), return_inverse=True)
-    by_id = [file_name(i) for i in ids.tolist()]
-    names = [by_id[k] for k in inverse.tolist()]
-    boxes = table.box.astype(np.float64).tolist()
-    return [
-        [n, "useless placeholder", b, t, "useless placeholder"]
-        for n, b, t in zip(names, boxes, table.text.tolist())
-    ]
+    encoded = str_array(image_ids.tolist()).dictionary_encode()
+    ids = encoded.dictionary.to_pylist()
+    codes = np.frombuffer(encoded.indices.buffers()[1], np.int32)[: len(image_ids)]
+    assert encoded.indices.type == pa.int32() and encoded.indices.offset == 0
+    return [file_name(i) for i in ids], codes.astype(np.int64)
+
+
+def official_records(table: InstructionTable) -> list[list]:
+    """`[file_name, 'useless placeholder', [x1, y1, x2, y2], instruction, 'useless placeholder']`."""
+    names, code = file_names(table.image_id)
+    rows = zip(
+        [names[k] for k in code.tolist()],
+        table.box.astype(np.float64).tolist(),
+        table.text.tolist(),
+    )
+    return [[n, PLACEHOLDER, b, t, PLACEHOLDER] for n, b, t in rows]
 
 
 def write_instructions(
@@ -46,35 +62,49 @@ def write_instructions(
         )
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pth":
-        from vgpi.formats.pth import save_pth
+        from vgpi.formats.hf import str_array
+        from vgpi.formats.pth import write_legacy_pth
 
         written = []
         for role, action in (("get", "pick"), ("set", "place")):
-            part = table.select(table.action == action)
-            if len(part) or role == "get":
+            rows = np.flatnonzero(table.action == action)
+            if len(rows) or role == "get":
                 target = path.with_name(f"{path.stem}_{role}.pth")
-                written.append(save_pth(official_records(part), target))
+                pickled = records_pickle(
+                    *file_names(table.image_id[rows]),
+                    table.box[rows].astype(np.float64),
+                    str_array(table.text[rows].tolist()),
+                )
+                written.append(write_legacy_pth(pickled, target))
         return written
     with atomic_path(path) as tmp:
         if suffix == ".parquet":
-            import pyarrow.parquet as pq
+            from vgpi.formats.hf import ShardWriter, instruction_arrow
 
-            from vgpi.formats.hf import instruction_arrow
-
-            pq.write_table(
-                instruction_arrow(table, uid_prefix=uid_prefix, hf_metadata=False),
-                tmp,
-                compression="zstd",
-            )
+            writer = None
+            for part in _chunks(table):
+                rows = instruction_arrow(part, uid_prefix=uid_prefix, hf_metadata=False)
+                writer = writer or ShardWriter(tmp, rows.schema, CHUNK)
+                writer.write(rows)
+            writer.close()
         else:
-            _write_jsonl(table, tmp, uid_prefix)
+            from vgpi.formats.hf import array_bytes
+
+            with open(tmp, "wb") as f:
+                for part in _chunks(table):
+                    f.write(array_bytes(_jsonl_lines(part, uid_prefix)))
     return [path]
 
 
-def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
-    """One JSON object a line, assembled column-wise with Arrow's string kernels: each distinct
-    string is JSON-quoted once (the standard library's C encoder), each distinct box formatted once,
-    and the lines' bytes go to the file straight from Arrow's buffer."""
+def _chunks(table: InstructionTable) -> Iterator[InstructionTable]:
+    """The table `CHUNK` rows at a time (an empty table once): memory stays that of a chunk."""
+    for k in range(0, max(len(table), 1), CHUNK):
+        yield table.select(slice(k, k + CHUNK))
+
+
+def _jsonl_lines(table: InstructionTable, uid_prefix: str):
+    """One JSON object a row, assembled column-wise with Arrow's string kernels: each distinct
+    string is JSON-quoted once (the standard library's C encoder), each distinct box formatted once."""
     from json.encoder import encode_basestring
 
     import pyarrow as pa
@@ -84,7 +114,11 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
 
     def quoted(values) -> pa.Array:
         encoded = str_array(values).dictionary_encode()
-        words = str_array([encode_basestring(v) for v in encoded.dictionary.to_pylist()])
+        words = encoded.dictionary
+        if pc.match_substring_regex(words, _JSON_ESCAPED).true_count:
+            words = str_array([encode_basestring(v) for v in words.to_pylist()])
+        else:  # nothing to escape: a quote either side is what the encoder would write
+            words = join_str('"', words, '"')
         return pc.take(words, encoded.indices)
 
     def numbers(boxes: np.ndarray) -> pa.Array:
@@ -123,11 +157,4 @@ def _write_jsonl(table: InstructionTable, path: Path, uid_prefix: str) -> None:
         ', "template": ', quoted(table.template.tolist()),
         "}\n",
     ]  # fmt: skip
-    lines = join_str(*pieces) if n else repeated_str("", 0)
-    with open(path, "wb") as f:
-        for k in range(0, n, 100_000):
-            chunk = lines[k : k + 100_000]
-            _, offsets, data = chunk.buffers()
-            width = np.int64 if pa.types.is_large_string(chunk.type) else np.int32
-            ends = np.frombuffer(offsets, width)[[chunk.offset, chunk.offset + len(chunk)]]
-            f.write(memoryview(data)[int(ends[0]) : int(ends[1])])
+    return join_str(*pieces) if n else repeated_str("", 0)

@@ -82,13 +82,15 @@ _op("Q", "q")  # BINPERSID
 _op("io", "Lm")  # INST / OBJ: treated as building from the mark (INST also reads two lines)
 _op(".", "z")
 
+u32 = struct.Struct("<I").unpack_from
 _UNPACK = {1: lambda b: b[0], 2: lambda b: struct.unpack("<H", b)[0], 4: lambda b: struct.unpack("<i", b)[0], 8: lambda b: struct.unpack("<q", b)[0]}  # fmt: skip
 
 
 def scan(data: bytes | memoryview, pos: int = 0) -> int:
     """Check one pickle starting at `pos`; return the offset just after its STOP.
     Nodes are lists [size, depth, is_container, sealed]."""
-    data = memoryview(data)
+    if not isinstance(data, bytes):
+        data = bytes(data)
     end = len(data)
     stack: list = []
     marks: list[int] = []
@@ -140,11 +142,11 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
 
     def line() -> bytes:
         nonlocal pos
-        nl = bytes(data[pos : min(end, pos + 1 << 16)]).find(b"\n")
+        nl = data.find(b"\n", pos, min(end, pos + (1 << 16)))
         if nl < 0:
             raise fail("malformed pickle: unterminated text argument")
-        out = bytes(data[pos : pos + nl])
-        pos += nl + 1
+        out = data[pos:nl]
+        pos = nl + 1
         return out
 
     while True:
@@ -154,7 +156,9 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
         pos += 1
         # fast paths for the opcodes that make up nearly all of a VGPI file
         if code == 0x72:  # LONG_BINPUT
-            idx = int.from_bytes(data[pos : pos + 4], "little")
+            if pos + 4 > end:
+                raise fail("malformed pickle: truncated")
+            idx = u32(data, pos)[0]
             pos += 4
             if idx > 2 * len(memo) + 1024 or not stack:
                 raise fail(f"memo index {idx} out of line")
@@ -170,6 +174,8 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
             if node[2]:
                 raise fail("a container is referenced twice (never in a VGPI file)")
             objects += node[0]
+            if objects > MAX_OBJECTS:
+                raise fail(f"over {MAX_OBJECTS:,} objects")
             stack.append(node)
             continue
         if code == 0x47:  # BINFLOAT
@@ -212,20 +218,32 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
             if depth > MAX_DEPTH:
                 raise fail(f"nested deeper than {MAX_DEPTH} levels")
             continue
-        if code == 0x85 or code == 0x86 or code == 0x87:  # TUPLE1, TUPLE2, TUPLE3
-            n = code - 0x84
-            if len(stack) < n or (marks and len(stack) - n < marks[-1]):
-                raise fail("malformed pickle: stack underflow")
-            items = stack[-n:]
-            del stack[-n:]
+        if code == 0x85 or code == 0x86 or code == 0x87 or code == 0x74:  # TUPLE1-3, TUPLE
+            if code == 0x74:
+                if not marks:
+                    raise fail("malformed pickle: no mark")
+                k = marks.pop()
+            else:
+                k = len(stack) - (code - 0x84)
+                if k < 0 or (marks and k < marks[-1]):
+                    raise fail("malformed pickle: stack underflow")
+            items = stack[k:]
+            del stack[k:]
             size, depth = seal(items)
             objects += 1
-            stack.append([size, depth, True, False])
+            stack.append([size, depth, code != 0x74, False])
             if depth > MAX_DEPTH:
                 raise fail(f"nested deeper than {MAX_DEPTH} levels")
             continue
+        if code == 0x4D:  # BININT2
+            pos += 2
+            objects += 1
+            stack.append(_LEAF)
+            continue
         if code == 0x58:  # BINUNICODE
-            n = int.from_bytes(data[pos : pos + 4], "little")
+            if pos + 4 > end:
+                raise fail("malformed pickle: truncated")
+            n = u32(data, pos)[0]
             pos += 4 + n
             text += n
             objects += 1
@@ -251,13 +269,17 @@ def scan(data: bytes | memoryview, pos: int = 0) -> int:
             stack.append(_LEAF)
             continue
         if code == 0x6A:  # LONG_BINGET
-            node = memo.get(int.from_bytes(data[pos : pos + 4], "little"))
+            if pos + 4 > end:
+                raise fail("malformed pickle: truncated")
+            node = memo.get(u32(data, pos)[0])
             pos += 4
             if node is None:
                 raise fail("memo index was never stored")
             if node[2]:
                 raise fail("a container is referenced twice (never in a VGPI file)")
             objects += node[0]
+            if objects > MAX_OBJECTS:
+                raise fail(f"over {MAX_OBJECTS:,} objects")
             stack.append(node)
             continue
         spec = ops.get(code)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import io
 import pickle
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -167,19 +168,29 @@ def _tensors_to_lists(obj: Any) -> Any:
     return obj
 
 
+_SYS_INFO = {
+    "protocol_version": 1001,
+    "little_endian": True,
+    "type_sizes": {"short": 2, "int": 4, "long": 4},
+}
+
+
 def save_pth(obj: Any, path: str | Path) -> Path:
     """Write plain data in torch's legacy `.pth` layout (what `torch.load` and the official
     scripts read), without importing torch; atomic."""
+    return write_legacy_pth([pickle.dumps(obj, protocol=2)], path)
+
+
+def write_legacy_pth(pickled: Iterable[bytes | memoryview], path: str | Path) -> Path:
+    """Write an object already pickled (protocol 2, given in pieces) in torch's legacy layout:
+    magic number, protocol version, system info, the object, no storages; atomic."""
+    from vgpi.atomic import atomic_path
 
     path = Path(path)
-    buf = io.BytesIO()
-    sys_info = {
-        "protocol_version": 1001,
-        "little_endian": True,
-        "type_sizes": {"short": 2, "int": 4, "long": 4},
-    }
-    for part in (_LEGACY_MAGIC, 1001, sys_info, obj, []):
-        pickle.dump(part, buf, protocol=2)
-    from vgpi.atomic import write_bytes
-
-    return write_bytes(path, buf.getvalue())
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        for part in (_LEGACY_MAGIC, 1001, _SYS_INFO):
+            pickle.dump(part, f, protocol=2)
+        for piece in pickled:
+            f.write(piece)
+        pickle.dump([], f, protocol=2)
+    return path
