@@ -65,10 +65,14 @@ def expected_rows(table: InstructionTable, prefix: str) -> list[dict]:
     return rows
 
 
-@pytest.mark.parametrize("chunk", [3, 50_000])
-def test_jsonl_is_what_json_reads(tmp_path: Path, monkeypatch, chunk: int) -> None:
+@pytest.mark.parametrize("chunk,text_uids", [(3, False), (50_000, False), (3, True)])
+def test_jsonl_is_what_json_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, chunk: int, text_uids: bool
+) -> None:
     monkeypatch.setattr(instructions_io, "CHUNK", chunk)
     table = tricky_table()
+    if text_uids:  # uids from a file, not row numbers from a generator
+        table = table.with_uid_prefix('ENV1/"q"-')
     (path,) = write_instructions(table, tmp_path / "t.jsonl", uid_prefix="gvcci/")
     text = path.read_text(encoding="utf-8")
     assert "café ☕ 😀" in text and "\\u0001" in text  # UTF-8 kept; control chars escaped

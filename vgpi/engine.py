@@ -123,6 +123,22 @@ def imap_ordered(
         bar.close()
 
 
+def thread_imap(fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 2) -> Iterator[Any]:
+    """fn(item) for each item, in order, on `workers` threads with at most 2 x workers pending:
+    for work that mostly releases the GIL (Arrow kernels, compression) beside Python work."""
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers) as pool:
+        pending: deque = deque()
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) >= 2 * workers:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+
 def _ray_imap(fn, jobs: Sequence[Any], engine: Engine, bar) -> Iterator[Any]:
     ray = ray_session(engine)
     task = ray.remote(max_retries=engine.retries)(fn)

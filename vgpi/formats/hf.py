@@ -364,6 +364,20 @@ IMAGE_ROW_GROUP = 100  # rows a row group where rows hold images (as `datasets` 
 TEXT_ROW_GROUP = 50_000
 
 
+# columns whose values repeat: dictionary pages pay off there; on unique ones (uids, instructions,
+# images) the writer's attempt only costs (a 580k-row train shard: 0.43 -> 0.30 s, 9.2 -> 8.1 MB)
+DICTIONARY_COLUMNS = (
+    "image_id",
+    "environment",
+    "subset",
+    "action",
+    "preposition",
+    "generator",
+    "generator_version",
+    "template",
+)
+
+
 class ShardWriter:
     """One parquet shard written a row group at a time as rows arrive, so memory is bounded by a
     row group, not by the shard; the same rows give the same bytes however they are chunked."""
@@ -389,7 +403,11 @@ class ShardWriter:
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = pq.ParquetWriter(
-                self.path, self.schema, compression="zstd", write_statistics=False
+                self.path,
+                self.schema,
+                compression="zstd",
+                write_statistics=False,
+                use_dictionary=[c for c in DICTIONARY_COLUMNS if c in self.schema.names],
             )
         return self._writer
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from vgpi.atomic import atomic_path
+from vgpi.engine import thread_imap
 from vgpi.errors import VgpiError
 from vgpi.formats.records_pickle import PLACEHOLDER, records_pickle
 from vgpi.model import InstructionTable
@@ -81,9 +82,11 @@ def write_instructions(
         if suffix == ".parquet":
             from vgpi.formats.hf import ShardWriter, instruction_arrow
 
+            def arrow(part: InstructionTable):
+                return instruction_arrow(part, uid_prefix=uid_prefix, hf_metadata=False)
+
             writer = None
-            for part in _chunks(table):
-                rows = instruction_arrow(part, uid_prefix=uid_prefix, hf_metadata=False)
+            for rows in thread_imap(arrow, _chunks(table)):
                 writer = writer or ShardWriter(tmp, rows.schema, CHUNK)
                 writer.write(rows)
             writer.close()
@@ -91,8 +94,8 @@ def write_instructions(
             from vgpi.formats.hf import array_bytes
 
             with open(tmp, "wb") as f:
-                for part in _chunks(table):
-                    f.write(array_bytes(_jsonl_lines(part, uid_prefix)))
+                for lines in thread_imap(lambda p: _jsonl_lines(p, uid_prefix), _chunks(table)):
+                    f.write(array_bytes(lines))
     return [path]
 
 
@@ -104,7 +107,8 @@ def _chunks(table: InstructionTable) -> Iterator[InstructionTable]:
 
 def _jsonl_lines(table: InstructionTable, uid_prefix: str):
     """One JSON object a row, assembled column-wise with Arrow's string kernels: each distinct
-    string is JSON-quoted once (the standard library's C encoder), each distinct box formatted once."""
+    value is JSON-quoted once (the standard library's C encoder where a character needs escaping),
+    each distinct box formatted once, each with its key, so a line joins 10 pieces."""
     from json.encoder import encode_basestring
 
     import pyarrow as pa
@@ -112,49 +116,52 @@ def _jsonl_lines(table: InstructionTable, uid_prefix: str):
 
     from vgpi.formats.hf import _np_array, join_str, repeated_str, str_array, uid_array
 
-    def quoted(values) -> pa.Array:
-        encoded = str_array(values).dictionary_encode()
+    def quoted(values: np.ndarray, key: str, after: str = "", head: str = ", ") -> pa.Array:
+        encoded = str_array(values.tolist()).dictionary_encode()
         words = encoded.dictionary
+        head = f'{head}"{key}": '
         if pc.match_substring_regex(words, _JSON_ESCAPED).true_count:
-            words = str_array([encode_basestring(v) for v in words.to_pylist()])
+            words = str_array([head + encode_basestring(v) + after for v in words.to_pylist()])
         else:  # nothing to escape: a quote either side is what the encoder would write
-            words = join_str('"', words, '"')
+            words = join_str(head + '"', words, '"' + after)
         return pc.take(words, encoded.indices)
 
-    def numbers(boxes: np.ndarray) -> pa.Array:
+    def numbers(boxes: np.ndarray, key: str) -> pa.Array:
         rows = np.ascontiguousarray(boxes, np.float32).reshape(-1, 4)
         distinct, inverse = np.unique(rows.view(np.complex128).ravel(), return_inverse=True)
         values = np.round(distinct.view(np.float32).reshape(-1).astype(np.float64), 3)
         flat = pc.cast(_np_array(values, pa.float64()), pa.string())
         corner = [_np_array(np.arange(k, len(values), 4), pa.int64()) for k in range(4)]
-        parts = [pc.take(flat, c) for c in corner]  # x1, y1, x2, y2 of every distinct box
-        text = join_str("[", parts[0], ", ", parts[1], ", ", parts[2], ", ", parts[3], "]")
+        x1, y1, x2, y2 = (pc.take(flat, c) for c in corner)  # the corners of every distinct box
+        text = join_str(f', "{key}": [', x1, ", ", y1, ", ", x2, ", ", y2, "]")
         return pc.take(text, _np_array(inverse.reshape(-1), pa.int64()))
 
     n = len(table)
+    if not n:
+        return repeated_str("", 0)
     ref = table.reference_box
     missing = np.packbits(np.isnan(ref).any(1), bitorder="little")
     ref_text = pc.if_else(
         pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(missing)]),
-        repeated_str("null", n),
-        numbers(np.nan_to_num(ref)),
+        repeated_str(', "reference_box": null', n),
+        numbers(np.nan_to_num(ref), "reference_box"),
     )
     if table.uid.dtype.kind in "iu":  # digits after a prefix: quote the prefix once
-        digits = uid_array(table.uid, "")
-        uid_text = join_str(encode_basestring(uid_prefix)[:-1], digits, '"')
+        uid_text = join_str(
+            '{"uid": ' + encode_basestring(uid_prefix)[:-1], uid_array(table.uid, ""), '"'
+        )
     else:
-        uid_text = quoted([f"{uid_prefix}{u}" for u in table.uid.tolist()])
-    pieces = [
-        '{"uid": ', uid_text,
-        ', "image_id": ', quoted(table.image_id.tolist()),
-        ', "action": ', quoted(table.action.tolist()),
-        ', "instruction": ', quoted(table.text.tolist()),
-        ', "box": ', numbers(table.box),
-        ', "reference_box": ', ref_text,
-        ', "preposition": ', quoted(table.preposition.tolist()),
-        ', "generator": ', quoted(table.generator.tolist()),
-        ', "generator_version": ', quoted(table.generator_version.tolist()),
-        ', "template": ', quoted(table.template.tolist()),
-        "}\n",
-    ]  # fmt: skip
-    return join_str(*pieces) if n else repeated_str("", 0)
+        uids = np.array([f"{uid_prefix}{u}" for u in table.uid.tolist()], object)
+        uid_text = quoted(uids, "uid", head="{")
+    return join_str(
+        uid_text,
+        quoted(table.image_id, "image_id"),
+        quoted(table.action, "action"),
+        quoted(table.text, "instruction"),
+        numbers(table.box, "box"),
+        ref_text,
+        quoted(table.preposition, "preposition"),
+        quoted(table.generator, "generator"),
+        quoted(table.generator_version, "generator_version"),
+        quoted(table.template, "template", "}\n"),
+    )

@@ -404,23 +404,23 @@ def parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detection
         raise ValueError("each detection needs [class, [x1, y1, x2, y2, conf]]")
     if not np.isfinite(arr).all():
         raise ValueError("a box or score is not finite")
-    attrs: list[str] = []
-    ascores: list[float] = []
+    attrs: tuple[str, ...] = ()
+    ascores = np.zeros(0, np.float32)
     if len(dets[0]) >= 3:
-        for d in dets:
-            scores = np.asarray(d[2], np.float32).reshape(-1)
-            best = int(np.argmax(scores))
-            if attribute_vocab is None:
-                raise ValueError(
-                    "attribute scores found: pass the attribute vocabulary (attributes_vocab.txt)"
-                )
-            if len(scores) != len(attribute_vocab):
-                raise ValueError(
-                    f"{len(scores)} attribute scores for a vocabulary of {len(attribute_vocab)}"
-                )
-            attrs.append(attribute_vocab[best])
-            ascores.append(float(scores[best]))
-    return Detections(arr[:, :4], labels, arr[:, 4], tuple(attrs), np.asarray(ascores, np.float32))
+        if attribute_vocab is None:
+            raise ValueError(
+                "attribute scores found: pass the attribute vocabulary (attributes_vocab.txt)"
+            )
+        rows = [np.asarray(d[2], np.float32).reshape(-1) for d in dets]
+        sizes = {len(r) for r in rows}
+        if sizes != {len(attribute_vocab)}:
+            bad = min(sizes - {len(attribute_vocab)})
+            raise ValueError(f"{bad} attribute scores for a vocabulary of {len(attribute_vocab)}")
+        scores = np.stack(rows)
+        best = scores.argmax(1)
+        attrs = tuple(attribute_vocab[b] for b in best.tolist())
+        ascores = scores[np.arange(len(best)), best]
+    return Detections(arr[:, :4], labels, arr[:, 4], attrs, ascores)
 
 
 def read_attribute_vocab(path: str | Path) -> list[str]:

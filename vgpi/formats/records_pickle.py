@@ -70,6 +70,7 @@ def records_pickle(
     taken as float64, `texts` a string array."""
     import pyarrow.compute as pc
 
+    from vgpi.engine import thread_imap
     from vgpi.formats.hf import array_bytes
 
     n = len(name_code)
@@ -118,8 +119,8 @@ def records_pickle(
         opens[::BATCH] = 1
         closes[BATCH - 1 :: BATCH] = 1
         closes[-1] = 1
-    for k in range(0, n, CHUNK):
-        rows = slice(k, min(n, k + CHUNK))
+
+    def chunk(rows: slice) -> memoryview:
         m = rows.stop - rows.start
         close = b"a" if n == 1 else b"e" * int(closes[rows].sum())
         pieces = [
@@ -138,5 +139,7 @@ def records_pickle(
             _constant(b"h\x03e", m),
             _bytes_array(close, closes[rows] if n > 1 else np.ones(m, np.int64)),
         ]
-        yield array_bytes(pc.binary_join_element_wise(*pieces, _constant(b"", m)))
+        return array_bytes(pc.binary_join_element_wise(*pieces, _constant(b"", m)))
+
+    yield from thread_imap(chunk, [slice(k, min(n, k + CHUNK)) for k in range(0, n, CHUNK)])
     yield b"."
