@@ -124,6 +124,8 @@ def phases(det_file: Path, attr_file: Path, vocab: list[str], tmp: Path) -> None
     """In-process cost of each step of `vgpi generate` with the attribute file, best of 3."""
     import zipfile
 
+    from bench_generate import best_of  # this folder is on the path of a script run from it
+
     from vgpi.formats.instructions_io import write_instructions
     from vgpi.formats.official import read_detections
     from vgpi.formats.pickle_guard import scan
@@ -158,15 +160,6 @@ def phases(det_file: Path, attr_file: Path, vocab: list[str], tmp: Path) -> None
     print("| --- | --- |")
     for name, fn in steps.items():
         print(f"| {name} | {best_of(fn, 3):.3f} s |")
-
-
-def best_of(fn, n: int) -> float:
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def importable(checkout: Path, tmp: Path) -> Path:
