@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from vgpi.formats.hf import str_array
 from vgpi.formats.instructions_io import file_names, official_records, write_instructions
 from vgpi.formats.pth import load_pth
 from vgpi.formats.records_pickle import PLACEHOLDER, records_pickle
@@ -28,7 +27,8 @@ def stdlib_bytes(names: list[str], code: np.ndarray, boxes: np.ndarray, texts: l
 
 
 def ours(names: list[str], code: np.ndarray, boxes: np.ndarray, texts: list[str]) -> bytes:
-    return b"".join(bytes(p) for p in records_pickle(names, code, boxes, str_array(texts)))
+    texts = np.array(texts, object)
+    return b"".join(bytes(p) for p in records_pickle(names, code, boxes, texts))
 
 
 # 0, 1 and 2 rows; the batch edges at 1000 rows; memo indices past 256 and 65,536; 2 chunks

@@ -222,6 +222,7 @@ def _detections_file(tmp_path: Path, value: object) -> Path:
         ([{"class": "cup"}], "a detection is not a list"),
         ({"not": "a list"}, "expected a list of detections"),
         ([[["x"] * 3, [0, 0, 1, 1, 0.5]]], "a class name is not a string"),
+        ([["cup \ud800", [0, 0, 1, 1, 0.5]]], "a class name is not valid Unicode text"),
     ],
 )
 def test_odd_detection_values_are_one_problem(tmp_path: Path, value: object, expected: str) -> None:
@@ -229,6 +230,15 @@ def test_odd_detection_values_are_one_problem(tmp_path: Path, value: object, exp
 
     with pytest.raises(FormatError, match=expected):
         read_detections(_detections_file(tmp_path, value))
+
+
+def test_a_file_name_with_a_lone_surrogate_is_one_problem(tmp_path: Path) -> None:
+    from vgpi.formats.official import read_detections
+
+    p = tmp_path / "d.pth"
+    p.write_bytes(pickle.dumps({"00\udc01.png": [["cup", [0, 0, 1, 1, 0.5]]]}, protocol=2))
+    with pytest.raises(FormatError, match=r"d\.pth: record '00\\udc01.png': .*not valid Unicode"):
+        read_detections(p)
 
 
 def test_a_deep_list_as_a_box_is_refused(tmp_path: Path) -> None:

@@ -63,7 +63,6 @@ def write_instructions(
         )
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pth":
-        from vgpi.formats.hf import str_array
         from vgpi.formats.pth import write_legacy_pth
 
         written = []
@@ -74,7 +73,7 @@ def write_instructions(
                 pickled = records_pickle(
                     *file_names(table.image_id[rows]),
                     table.box[rows].astype(np.float64),
-                    str_array(table.text[rows].tolist()),
+                    table.text[rows],
                 )
                 written.append(write_legacy_pth(pickled, target))
         return written

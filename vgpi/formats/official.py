@@ -356,6 +356,12 @@ def read_detections(
     for file_name, dets in obj.items():
         key = short_repr(file_name, 80) if not isinstance(file_name, str) else file_name.strip()
         try:
+            if not key.isascii():
+                try:
+                    key.encode("utf-8")
+                except UnicodeEncodeError:
+                    key = short_repr(key, 80)
+                    raise ValueError("the file name is not valid Unicode text") from None
             if not isinstance(dets, list):
                 raise TypeError(f"expected a list of detections, got {type(dets).__name__}")
             out[key] = parse_detections(dets, attribute_vocab)
@@ -398,6 +404,11 @@ def parse_detections(dets: list, attribute_vocab: list[str] | None) -> Detection
     if not all(isinstance(d[0], str) for d in dets):
         raise ValueError("a class name is not a string")
     labels = [d[0] for d in dets]
+    if not "".join(labels).isascii():
+        try:  # a lone surrogate survives unpickling but no writer can store it
+            "".join(labels).encode("utf-8")
+        except UnicodeEncodeError:
+            raise ValueError("a class name is not valid Unicode text") from None
     with np.errstate(over="ignore", invalid="ignore"):  # too large for float32: caught below
         arr = np.array([d[1][:5] for d in dets], np.float32)
     if arr.ndim != 2 or arr.shape[1] != 5:

@@ -63,15 +63,15 @@ def _constant(value: bytes, n: int) -> pa.Array:
 
 
 def records_pickle(
-    names: list[str], name_code: np.ndarray, boxes: np.ndarray, texts: pa.Array
+    names: list[str], name_code: np.ndarray, boxes: np.ndarray, texts: np.ndarray
 ) -> Iterator[bytes]:
     """The pickle of `[[names[name_code[i]], PLACEHOLDER, boxes[i], texts[i], PLACEHOLDER], ...]`,
     in pieces; `names` in the order of their first row (each one string object), `boxes` (n, 4)
-    taken as float64, `texts` a string array."""
+    taken as float64, `texts` the instructions (made into Arrow a chunk at a time)."""
     import pyarrow.compute as pc
 
     from vgpi.engine import thread_imap
-    from vgpi.formats.hf import array_bytes
+    from vgpi.formats.hf import array_bytes, str_array
 
     n = len(name_code)
     yield b"\x80\x02]q\x00"  # PROTO 2, EMPTY_LIST, BINPUT 0
@@ -98,7 +98,8 @@ def records_pickle(
         [_unicode(s, int(m)) for s, m in zip(names, name_memo.tolist())]
         + [_memo_bytes(int(m), _GET) for m in name_memo.tolist()]
     )
-    name_code = code + len(names) * ~is_first
+    field_code = code + len(names) * ~is_first  # into name_field: the first time, or a get
+    # row 0 memoizes its list (1), its name (2), then the placeholder: always index 3
     placeholder_field = _python_bytes([_unicode(PLACEHOLDER, 3), _memo_bytes(3, _GET)])
     floats = np.empty((n, 38), np.uint8)
     floats[:, 0] = ord("(")
@@ -107,12 +108,6 @@ def records_pickle(
     floats[:, 1:37].reshape(n, 4, 9)[:, :, 1:] = (
         np.ascontiguousarray(boxes, ">f8").view(np.uint8).reshape(n, 4, 8)
     )
-    text_bytes = texts.cast(pa.binary())
-    text_header = np.empty((n, 5), np.uint8)
-    text_header[:, 0] = ord("X")
-    offsets = np.frombuffer(text_bytes.buffers()[1], np.int32)  # not to_numpy: imports pandas
-    lengths = np.diff(offsets[text_bytes.offset : text_bytes.offset + n + 1])
-    text_header[:, 1:] = lengths.astype("<u4").view(np.uint8).reshape(n, 4)
     opens = np.zeros(n, np.int64)  # MARK before each batch of rows
     closes = np.zeros(n, np.int64)  # APPENDS after it (APPEND after a lone row)
     if n > 1:
@@ -120,26 +115,36 @@ def records_pickle(
         closes[BATCH - 1 :: BATCH] = 1
         closes[-1] = 1
 
-    def chunk(rows: slice) -> memoryview:
+    def chunk(job: tuple[slice, pa.Array]) -> memoryview:
+        rows, text_bytes = job
         m = rows.stop - rows.start
         close = b"a" if n == 1 else b"e" * int(closes[rows].sum())
+        offsets = np.frombuffer(text_bytes.buffers()[1], np.int32)  # not to_numpy: imports pandas
+        text_header = np.empty((m, 5), np.uint8)
+        text_header[:, 0] = ord("X")  # BINUNICODE and its byte length
+        text_header[:, 1:] = np.diff(offsets[: m + 1]).astype("<u4").view(np.uint8).reshape(m, 4)
         pieces = [
             _bytes_array(b"(" * int(opens[rows].sum()), opens[rows]),
             _constant(b"]", m),
             _memo_op(start[rows], _PUT),
             _constant(b"(", m),
-            pc.take(name_field, _indices(name_code[rows])),
+            pc.take(name_field, _indices(field_code[rows])),
             pc.take(placeholder_field, _indices(np.arange(rows.start, rows.stop) > 0)),
             _constant(b"]", m),
             _memo_op(box_memo[rows], _PUT),
             _bytes_array(floats[rows].reshape(-1), np.full(m, 38, np.int64)),
-            _bytes_array(text_header[rows].reshape(-1), np.full(m, 5, np.int64)),
-            text_bytes[rows],
+            _bytes_array(text_header.reshape(-1), np.full(m, 5, np.int64)),
+            text_bytes,
             _memo_op(box_memo[rows] + 1, _PUT),
             _constant(b"h\x03e", m),
             _bytes_array(close, closes[rows] if n > 1 else np.ones(m, np.int64)),
         ]
         return array_bytes(pc.binary_join_element_wise(*pieces, _constant(b"", m)))
 
-    yield from thread_imap(chunk, [slice(k, min(n, k + CHUNK)) for k in range(0, n, CHUNK)])
+    def jobs() -> Iterator[tuple[slice, pa.Array]]:  # the Python part, on this thread
+        for k in range(0, n, CHUNK):
+            rows = slice(k, min(n, k + CHUNK))
+            yield rows, str_array(texts[rows].tolist()).cast(pa.binary())
+
+    yield from thread_imap(chunk, jobs())
     yield b"."
