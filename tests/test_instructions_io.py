@@ -122,3 +122,26 @@ def test_generate_imports_neither_pandas_torch_nor_datasets(real_dir: Path, tmp_
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_thread_imap_keeps_the_order_and_reads_ahead_only_a_little() -> None:
+    from vgpi.engine import thread_imap
+
+    pulled = []
+
+    def items():
+        for k in range(20):
+            pulled.append(k)
+            yield k
+
+    out = thread_imap(lambda k: k * k, items(), workers=2)
+    assert next(out) == 0 and len(pulled) == 4  # 2 x workers submitted, then one at a time
+    assert list(out) == [k * k for k in range(1, 20)]
+
+    def fails(k: int) -> int:
+        if k == 3:
+            raise ValueError("job 3")
+        return k
+
+    with pytest.raises(ValueError, match="job 3"):
+        list(thread_imap(fails, range(10)))

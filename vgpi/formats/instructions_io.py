@@ -21,19 +21,16 @@ CHUNK = 50_000  # rows made into Arrow columns at a time (a parquet row group, a
 def file_names(image_ids: np.ndarray) -> tuple[list[str], np.ndarray]:
     """The official records' file names (`ENV1/0001` -> `0001.png`), one per image id in the
     order of its first row, and each row's index into them (each image's one string object)."""
-    import pyarrow as pa
-
     from vgpi.formats.hf import str_array
 
     def file_name(image_id: str) -> str:
         name = image_id.rsplit("/", 1)[-1]
         return name if name.lower().endswith((".png", ".jpg", ".jpeg")) else name + ".png"
 
-    encoded = str_array(image_ids.tolist()).dictionary_encode()
-    ids = encoded.dictionary.to_pylist()
-    codes = np.frombuffer(encoded.indices.buffers()[1], np.int32)[: len(image_ids)]
-    assert encoded.indices.type == pa.int32() and encoded.indices.offset == 0
-    return [file_name(i) for i in ids], codes.astype(np.int64)
+    encoded = str_array(image_ids.tolist()).dictionary_encode()  # ids in the order of first rows
+    indices = encoded.indices  # int32; not to_numpy, which imports pandas
+    codes = np.frombuffer(indices.buffers()[1], np.int32)[indices.offset :][: len(indices)]
+    return [file_name(i) for i in encoded.dictionary.to_pylist()], codes.astype(np.int64)
 
 
 def official_records(table: InstructionTable) -> list[list]:
