@@ -8,6 +8,7 @@ format runs 5 times; the wall times count the steal time of this VM, the CPU tim
 With `--baseline DIR` (a checkout of another commit, e.g. `git worktree add DIR COMMIT`) each run
 of this checkout alternates with one of DIR's, so the machine's drift hits both alike.
 Usage: python benchmarks/generators_real.py [SHARED_REAL_DIR] [--baseline DIR]
+       [--pseudoq-class-dir PSEUDO_Q/data/statistic]
 """
 
 from __future__ import annotations
@@ -45,6 +46,11 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("real", nargs="?", type=Path, default=REAL)
     parser.add_argument("--baseline", type=Path, help="a checkout of another commit to time too")
+    parser.add_argument(
+        "--pseudoq-class-dir",
+        type=Path,
+        help="Pseudo-Q's data/statistic folder (its people and clothes classes): adds pseudoq-official",
+    )
     args = parser.parse_args()
     real = args.real
     det_file = real / "env1" / "ENV1_train_train_pseudo_split0_detection_results.pth"
@@ -71,6 +77,12 @@ def main() -> None:
             scenes, replace(pseudoq.PseudoqConfig(), drop_ambiguous=True)
         ),
     }
+    if args.pseudoq_class_dir is not None:
+        from vgpi.generators import pseudoq_official
+
+        people, clothes = pseudoq_official.read_class_dir(args.pseudoq_class_dir)
+        config = pseudoq_official.PseudoqOfficialConfig(people=people, clothes=clothes)
+        runs["pseudoq-official"] = lambda: pseudoq_official.generate(scenes, config)
     print("| generator | pick rows | place rows | ambiguous pick texts |")
     print("| --- | --- | --- | --- |")
     for name, fn in runs.items():
