@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import os
 import pickle
 import shutil
@@ -299,3 +300,37 @@ def test_scene_shards_keep_scenes_without_their_pixels(tmp_path: Path) -> None:
     written = hf.scenes_from_arrow(rows)
     assert [s.image_id for s in written] == [s.image_id for s in scenes]
     assert all(s.depth is not None and s.image for s in written)
+
+
+def test_validate_reports_bad_scene_rows(sim_built: Path, tmp_path: Path) -> None:
+    """A scenes shard with an undecodable image, a wrong image_sha256, a NaN detection box and a
+    repeated image id: one problem each, on the right row (the images are checked two at a time)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vgpi.validate import validate_folder
+
+    copy = tmp_path / "copy"
+    shutil.copytree(sim_built, copy)
+    shard = next((copy / "scenes").glob("env1-*.parquet"))
+    rows = pq.read_table(shard).to_pylist()
+    rows[1]["image"]["bytes"] = b"not a png"
+    rows[2]["image_sha256"] = "0" * 64
+    rows[3]["detections"]["boxes"][0][2] = float("nan")
+    rows[4]["image_id"] = rows[0]["image_id"]
+    pq.write_table(pa.Table.from_pylist(rows, schema=pq.read_schema(shard)), shard)
+    manifest = json.loads((copy / hf.MANIFEST).read_text())  # as if the build had written it
+    manifest["files"][str(shard.relative_to(copy))]["sha256"] = hf.sha256_file(shard)
+    manifest["fingerprint"] = hf.fingerprint(manifest["files"])
+    (copy / hf.MANIFEST).write_text(json.dumps(manifest))
+    found = [str(p) for p in validate_folder(copy)]
+    ids = [r["image_id"] for r in rows]
+
+    def one(row: int, text: str) -> bool:
+        return sum(f"row {row} ({ids[row]})" in p and text in p for p in found) == 1
+
+    assert one(1, "image does not decode")
+    assert one(2, "image_sha256 does not match the image bytes")
+    assert one(3, "a detection box is not finite")
+    assert one(4, "duplicate image id")
+    assert not any(f"row {k} (" in p and "scenes" in p for k in (0, 5, 6) for p in found)

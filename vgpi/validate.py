@@ -191,38 +191,61 @@ def _check_scenes(
     train_hashes: dict[str, str],
     test_hashes: dict[str, str],
 ) -> list[Problem]:
+    from concurrent.futures import ThreadPoolExecutor
+
     problems: list[Problem] = []
     columns = ["image_id", "subset", "width", "height", "image", "image_sha256", "detections"]
     i = -1
-    for batch in pq.ParquetFile(path).iter_batches(hf.IMAGE_ROW_GROUP, columns=columns):
-        ids = batch.column("image_id").to_pylist()
-        subsets = batch.column("subset").to_pylist()
-        widths = batch.column("width").to_pylist()
-        heights = batch.column("height").to_pylist()
-        images = batch.column("image").field("bytes").to_pylist()
-        shas = batch.column("image_sha256").to_pylist()
-        dets = batch.column("detections").to_pylist()
-        for k, image_id in enumerate(ids):
-            i += 1
-            rec = f"row {i} ({image_id})"
-            if image_id in sizes:
-                problems.append(Problem(str(path), rec, "duplicate image id"))
-                continue
-            sizes[image_id] = (widths[k], heights[k])
-            msg = _check_image(images[k], widths[k], heights[k])
-            if msg:
-                problems.append(Problem(str(path), rec, msg))
-                continue
-            sha = hashlib.sha256(images[k]).hexdigest()
-            if sha != shas[k]:
-                problems.append(
-                    Problem(str(path), rec, "image_sha256 does not match the image bytes")
-                )
-            (train_hashes if "train" in subsets[k] else test_hashes).setdefault(sha, image_id)
-            boxes = np.array(dets[k]["boxes"], np.float64).reshape(-1, 4)
-            if not np.isfinite(boxes).all():
-                problems.append(Problem(str(path), rec, "a detection box is not finite"))
+    # decoding and hashing release the GIL: two images at a time
+    with ThreadPoolExecutor(2) as pool:
+        for batch in pq.ParquetFile(path).iter_batches(hf.IMAGE_ROW_GROUP, columns=columns):
+            ids = batch.column("image_id").to_pylist()
+            subsets = batch.column("subset").to_pylist()
+            widths = batch.column("width").to_pylist()
+            heights = batch.column("height").to_pylist()
+            images = batch.column("image").field("bytes").to_pylist()
+            shas = batch.column("image_sha256").to_pylist()
+            checks = list(pool.map(_check_and_hash, images, widths, heights))
+            bad_boxes = _rows_with_nonfinite_boxes(batch.column("detections"))
+            for k, image_id in enumerate(ids):
+                i += 1
+                rec = f"row {i} ({image_id})"
+                if image_id in sizes:
+                    problems.append(Problem(str(path), rec, "duplicate image id"))
+                    continue
+                sizes[image_id] = (widths[k], heights[k])
+                msg, sha = checks[k]
+                if msg:
+                    problems.append(Problem(str(path), rec, msg))
+                    continue
+                if sha != shas[k]:
+                    problems.append(
+                        Problem(str(path), rec, "image_sha256 does not match the image bytes")
+                    )
+                (train_hashes if "train" in subsets[k] else test_hashes).setdefault(sha, image_id)
+                if bad_boxes[k]:
+                    problems.append(Problem(str(path), rec, "a detection box is not finite"))
     return problems
+
+
+def _check_and_hash(data: bytes | None, width: int, height: int) -> tuple[str | None, str]:
+    msg = _check_image(data, width, height)
+    return msg, "" if msg else hashlib.sha256(data).hexdigest()  # type: ignore[arg-type]
+
+
+def _rows_with_nonfinite_boxes(detections) -> np.ndarray:
+    """Per scene row: does any of its detection boxes hold a NaN or an infinity?"""
+    import pyarrow as pa
+
+    boxes = detections.combine_chunks() if isinstance(detections, pa.ChunkedArray) else detections
+    boxes = boxes.field("boxes")  # list<fixed_size_list<float, 4>> per row
+    n = len(boxes)
+    flat = boxes.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, 4)
+    per_box = ~np.isfinite(flat).all(1)
+    starts = np.frombuffer(boxes.offsets.buffers()[1], np.int32)[boxes.offset :][: n + 1]
+    starts = starts - starts[0]
+    counts = np.add.reduceat(np.r_[per_box, False].astype(np.int64), starts[:-1]) if n else []
+    return (np.asarray(counts) > 0) & (np.diff(starts) > 0)
 
 
 def _check_instructions(
