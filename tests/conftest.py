@@ -157,7 +157,6 @@ def tiny_kosmos2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny random Kosmos-2 with a letter-level XLM-R-style (Unigram) tokenizer made here, so
     that nothing is downloaded; the processor adds Kosmos-2's grounding and 1,024 location tokens."""
     pytest.importorskip("transformers")
-    import torch
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers
     from transformers import (
         CLIPImageProcessor,
@@ -192,11 +191,9 @@ def tiny_kosmos2(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ),
         latent_query_num=64,  # the processor's image-token count
     )  # fmt: skip
-    torch.manual_seed(0)
-    folder = tmp_path_factory.mktemp("tiny-kosmos2")
-    Kosmos2ForConditionalGeneration(config).save_pretrained(folder)
-    processor.save_pretrained(folder)
-    return folder
+    return _save_tiny(
+        tmp_path_factory, "tiny-kosmos2", Kosmos2ForConditionalGeneration, config, processor
+    )
 
 
 @pytest.fixture(scope="session")
@@ -205,7 +202,6 @@ def tiny_florence2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     BART) with a byte-level BPE tokenizer made here (every byte a token, no merges) and
     Florence-2's location and task tokens; nothing is downloaded."""
     pytest.importorskip("transformers")
-    import torch
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers
     from transformers import (
         BartTokenizerFast,
@@ -251,8 +247,17 @@ def tiny_florence2(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ),
         image_token_id=tokenizer.image_token_id,
     )  # fmt: skip
+    return _save_tiny(
+        tmp_path_factory, "tiny-florence2", Florence2ForConditionalGeneration, config, processor
+    )
+
+
+def _save_tiny(factory: pytest.TempPathFactory, name: str, model_class, config, processor) -> Path:
+    """A seeded random model of `config` and its processor, saved as a hub folder would hold them."""
+    import torch
+
     torch.manual_seed(0)
-    folder = tmp_path_factory.mktemp("tiny-florence2")
-    Florence2ForConditionalGeneration(config).save_pretrained(folder)
+    folder = factory.mktemp(name)
+    model_class(config).save_pretrained(folder)
     processor.save_pretrained(folder)
     return folder

@@ -235,10 +235,7 @@ def _check_and_hash(data: bytes | None, width: int, height: int) -> tuple[str | 
 
 def _rows_with_nonfinite_boxes(detections) -> np.ndarray:
     """Per scene row: does any of its detection boxes hold a NaN or an infinity?"""
-    import pyarrow as pa
-
-    boxes = detections.combine_chunks() if isinstance(detections, pa.ChunkedArray) else detections
-    boxes = boxes.field("boxes")  # list<fixed_size_list<float, 4>> per row
+    boxes = detections.field("boxes")  # list<fixed_size_list<float, 4>> per row
     n = len(boxes)
     flat = boxes.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, 4)
     per_box = ~np.isfinite(flat).all(1)

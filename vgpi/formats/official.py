@@ -243,6 +243,7 @@ def read_sample_list(
     records = _list_records(load_pth(path), fname)
     sizes: dict[str, tuple[int, int] | None] = {}
     undecodable: set[str] = set()
+    inside: dict[str, bool] = {}  # file name -> stays in image_dir (resolved once: 250k records)
     keep: list[int] = []
     files: list[str] = []
     boxes = np.full((len(records), 4), np.nan, np.float32)
@@ -261,7 +262,9 @@ def read_sample_list(
             )
             continue
         file_name = file_name.strip()
-        if safe_child(image_dir, file_name) is None:
+        if file_name not in inside:
+            inside[file_name] = safe_child(image_dir, file_name) is not None
+        if not inside[file_name]:
             raise_or_collect(
                 Problem(
                     fname,

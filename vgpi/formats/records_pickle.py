@@ -33,11 +33,6 @@ def _python_bytes(values: list[bytes]) -> pa.Array:
     return _bytes_array(b"".join(values), np.array([len(v) for v in values], np.int64))
 
 
-def _indices(values: np.ndarray) -> pa.Array:
-    values = np.ascontiguousarray(values, np.int64)
-    return pa.Array.from_buffers(pa.int64(), len(values), [None, pa.py_buffer(values)])
-
-
 def _memo_op(idx: np.ndarray, op: tuple[int, int]) -> pa.Array:
     """A PUT or GET of memo index `idx` per row: the one-byte form below 256, else the 4-byte form."""
     idx = np.ascontiguousarray(idx, "<u4")
@@ -71,7 +66,7 @@ def records_pickle(
     import pyarrow.compute as pc
 
     from vgpi.engine import thread_imap
-    from vgpi.formats.hf import array_bytes, str_array
+    from vgpi.formats.hf import _np_array, array_bytes, str_array
 
     n = len(name_code)
     yield b"\x80\x02]q\x00"  # PROTO 2, EMPTY_LIST, BINPUT 0
@@ -128,8 +123,8 @@ def records_pickle(
             _constant(b"]", m),
             _memo_op(start[rows], _PUT),
             _constant(b"(", m),
-            pc.take(name_field, _indices(field_code[rows])),
-            pc.take(placeholder_field, _indices(np.arange(rows.start, rows.stop) > 0)),
+            pc.take(name_field, _np_array(field_code[rows], pa.int64())),
+            pc.take(placeholder_field, _np_array(np.arange(rows.start, rows.stop) > 0, pa.int64())),
             _constant(b"]", m),
             _memo_op(box_memo[rows], _PUT),
             _bytes_array(floats[rows].reshape(-1), np.full(m, 38, np.int64)),
